@@ -1,0 +1,72 @@
+"""The ``neuroplan`` command line (typer). Thin: parse, call one function, report, exit.
+
+Exit codes (SPEC §9): 0 success; 1 a run missed its goal or a check failed; 2 bad input,
+reported as one line ``FILE: KEY: problem`` on stderr with nothing written.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .config import ConfigError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Receding-horizon trajectory planning by collaborative neurodynamic optimisation.")
+
+
+def _fail(exc: ConfigError) -> None:
+    print(f"neuroplan: {exc}", file=sys.stderr)
+    raise typer.Exit(2)
+
+
+@app.command()
+def terrain(ref: str = typer.Argument(..., help="terrain name (under terrains/) or YAML path"),
+            vehicle: str = typer.Option("uwv", "--vehicle", help="vehicle name or YAML path"),
+            out: Optional[Path] = typer.Option(None, "--out", help="PNG file to draw")) -> None:
+    """Draw a terrain with inflated obstacles, grid path, waypoints and corridors; print Table I rows."""
+    from .plots.terrains import terrain_command
+    try:
+        code = terrain_command(ref, vehicle, out)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
+@app.command()
+def run(experiment: Path = typer.Argument(..., help="experiment YAML (SPEC §9)"),
+        jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="parallel cases (default: all cores)"),
+        force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete")) -> None:
+    """Run every case of an experiment grid and write its run folders and metrics.csv."""
+    from .runner import run_experiment
+    try:
+        code = run_experiment(experiment, jobs=jobs, force=force)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
+@app.command()
+def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or experiment folders)")) -> None:
+    """Independently re-check finished runs (SPEC §5); exit 1 on any failure."""
+    from .verify import verify_command
+    try:
+        code = verify_command(run_dirs)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
+def main() -> None:
+    try:
+        app()
+    except ConfigError as exc:  # pragma: no cover - commands catch their own
+        print(f"neuroplan: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
