@@ -65,7 +65,8 @@ def test_route_path_and_waypoints(routes, case):
         assert segment_visible(a, b, r.inflated, box=r.terrain.box, margin=r.e)
     # each chosen waypoint but the goal is where visibility ends: the next path point is hidden
     idx = [int(np.flatnonzero(np.all(path == p, axis=1))[0]) for p in w]
-    for a, i in zip([0] + idx[:-1], idx[:-1], strict=True):
+    anchors = [0] + idx[:-1]  # the point A from which waypoint k was chosen
+    for a, i in zip(anchors[:-1], idx[:-1], strict=True):
         assert not segment_visible(path[a], path[i + 1], r.union)
     # radii: positive, at most the maximum, disjoint discs
     assert np.all(r.radii > 0) and np.all(r.radii <= GEOM["waypoint_radius_max"] + 1e-12)
