@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..config import VehicleSpec
 from .asv import ASV
-from .base import Vehicle
+from .base import MotionMode, Vehicle, wrap_angle
 from .uwv import UWV
 
 MODELS = {"uwv": UWV, "asv": ASV}
@@ -14,4 +14,4 @@ def make_vehicle(spec: VehicleSpec) -> Vehicle:
     return MODELS[spec.model](spec)
 
 
-__all__ = ["Vehicle", "UWV", "ASV", "make_vehicle", "MODELS"]
+__all__ = ["Vehicle", "MotionMode", "UWV", "ASV", "make_vehicle", "MODELS", "wrap_angle"]
