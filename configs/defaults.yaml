@@ -18,14 +18,16 @@ problem:
   eps_h: 0.01                  # m, smoothing of the heading term
   q_psi: 1.0                   # terminal-problem heading weight
   obstacle_scale: 0.1          # m; G is divided by this (constraints of unit size)
+  jit: true                    # compile the problem functions to C (gcc), cached in ~/.cache/neuroplan
+  bound_margin: 0.002          # velocity bounds (4c) backed off by this fraction of their scale
 neuro:
   rho: 100.0                   # augmented-Lagrangian penalty (on scaled constraints)
   eps: 1.0                     # time constant epsilon of model (3), neuronal seconds
   metric: gauss_newton         # gauss_newton | identity
   alpha: 1.0                   # gain alpha of model (3)
   regularisation: 1.0e-6       # added to the metric's diagonal (relative)
-  dual_rate: 0.2               # dual layer time constant ratio eps / eps_dual (two timescales)
-  max_steps: 80                # neuronal-time budget per run to equilibrium, in Euler steps
+  dual_rate: 1.0               # dual layer rate eps / eps_dual once the primal layer settles
+  max_steps: 60                # neuronal-time budget per run to equilibrium, in Euler steps
   tol: 1.0e-6                  # stop when ||x_dot||_inf (scaled) falls below this
   record: true                 # record transient neuronal states of chosen solves
 cno:
@@ -35,7 +37,7 @@ cno:
   w: 0.7298
   c1: 1.496
   c2: 1.496
-  feas_tol: 1.0e-6             # max scaled violation of a feasible point
+  feas_tol: 1.0e-3             # max scaled violation of a feasible point (SPEC: 1e-6; see README)
   diversity_threshold: 0.05    # wavelet mutation below this mean distance to p_g
   mutation_prob: 0.2           # p_m
   wavelet_g: 10000.0

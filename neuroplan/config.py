@@ -411,7 +411,7 @@ _POSITIVE = {
     "procedure.success_psi", "procedure.rest_frac", "procedure.dense_samples", "dsp.n", "dsp.accel_factor",
     "ipopt.max_iter", "ipopt.tol", "ipopt.budget_s",
 }
-_CHOICES = {"neuro.metric": ("gauss_newton", "identity")}
+_CHOICES = {"neuro.metric": ("newton", "gauss_newton", "identity")}
 
 
 def check_against_default(value: Any, default: Any, file, key: str) -> Any:

@@ -1,0 +1,29 @@
+"""Solvers of the horizon problems, one per planner (SPEC §4).
+
+``make_solver_factory(resolved)`` returns ``factory(problem) -> solver`` whose
+``solve(pvec, warm, rng, budget_s, record) -> SolveResult`` the Procedure calls.
+"""
+
+from __future__ import annotations
+
+from .cno import CNO, SolveResult
+
+
+class NDPSolver:
+    """NDP: problems (4)/(5) solved by collaborative neurodynamic optimisation."""
+
+    def __init__(self, problem, resolved: dict):
+        self.cno = CNO(problem, resolved["neuro"], resolved["cno"])
+
+    def solve(self, pvec, warm, rng, budget_s, record=False) -> SolveResult:
+        return self.cno.solve(pvec, warm, rng, budget_s, record and bool(self.cno.model and True))
+
+
+def make_solver_factory(resolved: dict):
+    planner = resolved["run"]["planner"]
+    if planner == "ndp":
+        return lambda problem: NDPSolver(problem, resolved)
+    raise NotImplementedError(f"planner {planner!r} is not available yet")
+
+
+__all__ = ["CNO", "SolveResult", "NDPSolver", "make_solver_factory"]

@@ -1,0 +1,137 @@
+"""Discrete sampling planner (DSP, SPEC §4.4)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from neuroplan.config import Experiment, load_terrain, load_vehicle, resolve_case, vehicle_from_resolved
+from neuroplan.geometry import Cell
+from neuroplan.problems import HorizonProblem, ProblemData
+from neuroplan.procedure import cells_data
+from neuroplan.solvers.sampling import CommandModel, horizon_cost, kinematic_rollout, run_dsp
+from neuroplan.vehicles import make_vehicle
+
+
+def _resolved(tmp: Path, terrain: str, vehicle: str, start: int = 0, Tp: float | None = None) -> dict:
+    terr, veh = load_terrain(terrain), load_vehicle(vehicle)
+    exp = Experiment("t", (terr,), (terrain,), (veh,), ("dsp",), None, (start,), tmp, {})
+    resolved = resolve_case(exp, terr, veh, "dsp", start, 0)
+    if Tp is not None:
+        resolved["horizon"]["Tp"] = float(Tp)
+    return resolved
+
+
+def _clearance(terrain, footprint: float, xy: np.ndarray) -> float:
+    """Smallest distance of the footprint disc to the obstacles and box edges (m)."""
+    b = terrain.box
+    edge = np.minimum.reduce([xy[:, 0] - b[0], b[1] - xy[:, 0], xy[:, 1] - b[2], b[3] - xy[:, 1]])
+    obst = shapely.union_all([shapely.Polygon(o) for o in terrain.obstacles])
+    pts = shapely.points(xy)
+    d = np.where(shapely.contains(obst, pts), -1.0, shapely.distance(obst, pts))
+    return float(np.min(np.minimum(edge, d)) - footprint)
+
+
+def _check_run(out, resolved):
+    V = make_vehicle(vehicle_from_resolved(resolved))
+    terrain = load_terrain(resolved["run"]["terrain"])
+    tr = out.trajectory
+    assert list(tr.columns) == ["t", *V.state_names, *V.input_names]
+    arr = tr.to_numpy(float)
+    Z, tau = arr[:, 1:1 + V.nx], arr[:-1, 1 + V.nx:]
+    assert np.all(arr[-1, 1 + V.nx:] == 0.0)
+    assert np.allclose(np.diff(arr[:, 0]), V.h)
+    assert np.allclose(Z[0], V.rest_state(*terrain.starts[resolved["run"]["start"]]))
+    # the rows obey the dynamics exactly under the (unclipped) inputs
+    zs = V.rollout(Z[0], tau)
+    assert np.max(np.abs(zs - Z)) <= 1e-9
+    # collision-free at 10 points per sub-step
+    fine = V.rollout(Z[:-1], np.repeat(tau[:, None, :], 10, axis=1), V.h / 10)
+    assert _clearance(terrain, V.footprint, fine[:, :, :2].reshape(-1, 2)) >= 0.0
+    st = out.steps
+    assert len(tr) == len(st) * V.n_exec + 1
+    assert set(st["phase"]) <= {"navigation", "terminal"}
+    assert (st["iterations"] == 1).all() and (st["evaluations"] == resolved["dsp"]["n"] ** 2).all()
+    assert np.all(np.isfinite(st.loc[st["accepted"], "objective"]))
+    return V, Z, tau
+
+
+def test_dsp_uwv_terrain_a_breaks_bounds(tmp_path):
+    resolved = _resolved(tmp_path, "a", "uwv", 0, Tp=10.0)
+    out = run_dsp(resolved, np.random.default_rng(0))
+    V, Z, tau = _check_run(out, resolved)
+    assert out.trajectory["t"].iloc[-1] == pytest.approx(10.0)
+    assert np.max(np.abs(tau) / V.tau_max) > 1.0  # velocity jumps exceed the torque bounds
+    assert np.hypot(*(Z[-1, :2] - Z[0, :2])) > 1.0  # it went somewhere
+    assert out.steps["accepted"].all()
+
+
+def test_dsp_asv_terrain_d_runs(tmp_path):
+    resolved = _resolved(tmp_path, "d", "asv", 0, Tp=30.0)
+    out = run_dsp(resolved)
+    V, Z, tau = _check_run(out, resolved)
+    assert np.hypot(*(Z[-1, :2] - Z[0, :2])) > 1.0
+    assert np.all(Z[:, 3] >= -1e-9)  # u >= 0 in the command box (no reversing)
+
+
+def test_dsp_deterministic(tmp_path):
+    resolved = _resolved(tmp_path, "a", "uwv", 1, Tp=3.0)
+    a = run_dsp(resolved, np.random.default_rng(0))
+    b = run_dsp(resolved, np.random.default_rng(5))
+    assert a.trajectory.equals(b.trajectory)
+
+
+@pytest.mark.parametrize("vehicle", ["uwv", "asv"])
+def test_command_window_and_profile(vehicle):
+    V = make_vehicle(load_vehicle(vehicle))
+    cm = CommandModel(V, 1.0)
+    z = V.rest_state(0.0, 0.0, 0.0)
+    cmds = cm.grid(cm.command_of(z[3:]), V.h, 9)
+    assert cmds.shape == (81, 2)
+    assert np.any(np.all(cmds == 0.0, axis=1))  # at rest the stop command is sampled
+    assert np.all(cmds >= cm.lo - 1e-15) and np.all(cmds <= cm.hi + 1e-15)
+    assert np.allclose(np.abs(cmds).max(axis=0), np.minimum(cm.acc * V.h, cm.hi))
+    if vehicle == "uwv":  # box of SPEC §4.4: v_max = r w_max, omega_max = r w_max / b
+        assert np.allclose(cm.hi, [0.5, 0.5 / 0.15])
+    else:
+        assert np.allclose(cm.lo, [0.0, -0.5]) and np.allclose(cm.hi, [0.5, 0.5])
+    # the inverse-dynamics inputs realise the profile on the true dynamics
+    S = 10
+    z1 = z.copy()
+    z1[3:] = 0.5 * V.nu_max * np.array([1.0, 0.2, 0.5][:V.nv])
+    if vehicle == "asv":
+        z1[4] = 0.0
+    c0 = cm.command_of(z1[3:])
+    cmds = cm.grid(c0, V.h, 5)
+    nu = cm.profile(z1[3:], np.repeat(cmds[:, None], V.K + 1, axis=1), V.h, S)
+    taus = cm.inputs(nu, V.h, S)
+    zs = V.rollout(np.repeat(z1[None], len(cmds), axis=0), taus)
+    pts, psi = kinematic_rollout(cm, z1, nu, V.h, S)
+    tol_v, tol_p = (1e-12, 1e-4) if vehicle == "uwv" else (2e-3, 2e-3)
+    assert np.max(np.abs(zs[:, :, 3:] - nu[:, ::S])) <= tol_v * max(1.0, float(V.nu_scale.max()))
+    assert np.max(np.abs(zs[:, :, :2] - pts[:, ::S])) <= tol_p
+    assert np.max(np.abs(zs[:, :, 2] - psi[:, ::S])) <= tol_p
+    # braking ends at rest
+    nu_b = cm.profile(z1[3:], cm.brake(c0, V.h, V.K)[None], V.h, S)
+    assert np.all(nu_b[0, -1, list(V.tracked)] == 0.0)
+
+
+@pytest.mark.parametrize("vehicle", ["uwv", "asv"])
+@pytest.mark.parametrize("kind", ["navigate", "terminal"])
+def test_cost_is_the_horizon_objective(vehicle, kind, tmp_path):
+    """DSP's J is the objective of problem (4) / (5) evaluated on the same samples."""
+    resolved = _resolved(tmp_path, "d", vehicle)
+    V = make_vehicle(vehicle_from_resolved(resolved))
+    P = HorizonProblem(V, resolved["problem"], resolved["geometry"]["beta"], kind)
+    A, b, nc = cells_data([Cell.from_vertices([[-5, -5], [5, -5], [5, 5], [-5, 5]])])
+    pvec = P.pack(ProblemData(V.rest_state(0.2, -0.1, 0.4), np.array([1.5, 0.5, 0.3]), A, b, nc, 1.0))
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-1, 1, (4, P.n))
+    states = np.array([P.states(x, pvec) for x in X])[:, 1:]
+    J = horizon_cost(V, resolved["problem"], kind, np.array([1.5, 0.5, 0.3]), states[..., :2], states[..., 2],
+                     states[..., 3:], X.reshape(4, V.K, V.m))
+    ref = np.array([P.objective(x, pvec) for x in X])
+    assert np.allclose(J, ref, rtol=1e-10)
