@@ -146,7 +146,10 @@ class HorizonProblem:
             for j in range(nv):
                 # (4c) with a back-off of bound_margin (relative to s_j) so that a candidate
                 # accepted at the CNO feasibility tolerance still keeps the true bounds
-                g_vel += [(nu[j] - V.nu_max[j]) / s[j] + bm, (V.nu_min[j] - nu[j]) / s[j] + bm]
+                # (a zero bound, such as the ASV's u >= 0, is not backed off: rest stays feasible)
+                bu = bm if V.nu_max[j] != 0 else 0.0
+                bl = bm if V.nu_min[j] != 0 else 0.0
+                g_vel += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
             g_obs.append(self._G(px, py, A, bb, n_c) / c["obstacle_scale"])
         pxK, pyK, psiK = z[0], z[1], z[2]
         res += [math.sqrt(xi * Q) * (pxK - tgt[0]), math.sqrt(xi * Q) * (pyK - tgt[1])]

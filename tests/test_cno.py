@@ -231,11 +231,6 @@ def test_infeasible_ranked_by_violation(f1, f2, v1, dv):
     assert fit[0] < fit[1]
 
 
-@pytest.mark.xfail(strict=True,
-                   reason="fitness uses a constant FEAS_OFFSET = 1e6 for infeasible points, so a "
-                          "feasible f above 1e6 (an unscaled or badly scaled objective) loses to "
-                          "any infeasible point; SPEC §4.2 asks for a value larger than any "
-                          "feasible f")
 def test_infeasible_never_beats_feasible_large_objective():
     cno = make_cno()
     fit = cno.fitness(np.array([2.0 * FEAS_OFFSET, 0.0]), np.array([0.0, 1.0]))

@@ -311,18 +311,11 @@ def test_recorded_run_ends_at_result_when_converged():
 
 
 # ----------------------------------------------------------------------------- known defects
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="run() computes the dual residual with .max(axis=1) on an (M, 0) array "
-                          "when n_g == 0 (neurodynamics.py, dual_res) -> ValueError")
 def test_no_inequalities():
     r = NeurodynamicModel(stiff(g=False), cfg(max_steps=100)).run(np.zeros((2, 3)), P0)
     assert r.converged.all()
 
 
-@pytest.mark.xfail(strict=True,
-                   reason="step control accepts the last halving (trial_no == max_halvings) even "
-                          "when L_rho increases: identity metric, alpha=1, stiff quadratic goes "
-                          "f 4925 -> 2509 -> 35795 and bangs between the bounds")
 def test_identity_merit_never_increases_on_stiff_problem():
     P = stiff()
     r = NeurodynamicModel(P, cfg(metric="identity", max_steps=30)).run(np.zeros((1, 3)), P0, record=True)

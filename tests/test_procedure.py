@@ -1,0 +1,77 @@
+"""Procedure 1 (SPEC §4.3): the backup keeps every executed step safe whatever the solver does."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from neuroplan.config import Experiment, load_terrain, load_vehicle, resolve_case
+from neuroplan.procedure import run_procedure
+from neuroplan.results import compute_metrics, write_run_folder
+from neuroplan.solvers.cno import SolveResult
+from neuroplan.verify import verify_run
+
+
+def _resolved(terrain="quick", vehicle="uwv", planner="ndp", overrides=None, tmp=Path("/tmp")):
+    t, v = load_terrain(terrain), load_vehicle(vehicle)
+    exp = Experiment("t", (t,), (terrain,), (v,), (planner,), None, (0,), tmp, dict(overrides or {}))
+    return resolve_case(exp, t, v, planner, 0, 0)
+
+
+class FailingSolver:
+    """Always fails: returns a non-finite point."""
+
+    def __init__(self, problem):
+        self.problem = problem
+
+    def solve(self, pvec, warm, rng, budget_s, record=False):
+        x = np.full(self.problem.n, np.nan)
+        return SolveResult(x, np.nan, False, np.inf, 0, 0, 0.0, 0.0, False, None, "forced failure")
+
+
+class StaySolver:
+    """Returns 'stay': zero input, a feasible plan that never makes progress."""
+
+    def __init__(self, problem):
+        self.problem = problem
+
+    def solve(self, pvec, warm, rng, budget_s, record=False):
+        return SolveResult(np.zeros(self.problem.n), 0.0, True, 0.0, 1, 1, 0.0, 0.0, False, None, "")
+
+
+@pytest.mark.parametrize("vehicle", ["uwv", "asv"])
+def test_backup_carries_vehicle_when_solver_fails(vehicle, tmp_path):
+    r = _resolved(vehicle=vehicle, overrides={"horizon.Tp": 40.0 if vehicle == "uwv" else 90.0})
+    out = run_procedure(r, FailingSolver, np.random.default_rng(0))
+    assert not out.steps["accepted"].any()
+    assert set(out.steps["reason"]) == {"solver failed"}
+    # progress: the vehicle moved toward the goal along the route
+    z0, z1 = out.trajectory.iloc[0], out.trajectory.iloc[-1]
+    goal = out.route.goal
+    assert np.hypot(z1.x - goal[0], z1.y - goal[1]) < 0.5 * np.hypot(z0.x - goal[0], z0.y - goal[1])
+    # every executed step is safe: the independent verifier finds no collision, no bound
+    # violation and consistent dynamics
+    m = compute_metrics(r, out.trajectory, out.steps, out.wall_time_s)
+    d = write_run_folder(tmp_path / "run", r, out.trajectory, out.steps, out.neurons, m)
+    v = verify_run(d)
+    assert v.dynamics_ok and v.collisions_ok and v.bounds_status == "pass"
+    assert v.max_input_ratio <= 1.0 and v.max_velocity_ratio <= 1.0
+
+
+def test_stalled_at_rest_makes_progress_through_backup():
+    # at rest facing away (psi = pi) from the first waypoint; the solver always says "stay"
+    r = _resolved(overrides={"horizon.Tp": 6.0})
+    r["terrain"]["starts"][0][2] = float(np.pi)
+    out = run_procedure(r, StaySolver, np.random.default_rng(0))
+    traj = out.trajectory
+    w = out.route.waypoints[0]
+    bearing0 = np.arctan2(w[1] - traj.y.iloc[0], w[0] - traj.x.iloc[0])
+    err = lambda row: abs((bearing0 - row.psi + np.pi) % (2 * np.pi) - np.pi)  # noqa: E731
+    assert err(traj.iloc[-1]) < err(traj.iloc[0]) - 1.0  # turned toward the waypoint
+    d0 = np.hypot(w[0] - traj.x.iloc[0], w[1] - traj.y.iloc[0])
+    d1 = np.hypot(w[0] - traj.x.iloc[-1], w[1] - traj.y.iloc[-1])
+    assert d1 < d0 - 0.1  # and drove toward it
+    assert (~out.steps["accepted"]).sum() >= 1
+    assert set(out.steps.loc[~out.steps["accepted"], "reason"]) <= {"no progress"}
