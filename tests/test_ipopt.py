@@ -7,7 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neuroplan.config import Experiment, load_terrain, load_vehicle, resolve_case, vehicle_from_resolved
+from neuroplan.config import (
+    Experiment,
+    load_terrain,
+    load_vehicle,
+    resolve_case,
+    vehicle_from_resolved,
+)
 from neuroplan.geometry import Cell
 from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.procedure import cells_data

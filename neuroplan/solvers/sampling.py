@@ -30,6 +30,9 @@ Every Tc, from the executed state z(t):
    outside the union of the current corridor cells (``cells_for_waypoint``, containment
    relaxed by :data:`CELL_TOL_M`, far below the cells' clearance margin) or its footprint
    disc comes closer than :data:`CLEAR_MARGIN_M` to an uninflated obstacle or the box edge.
+   Recovery: if the vehicle is already outside the cells (the ASV's unactuated sway keeps
+   drifting while it brakes, by up to ~0.07 m), samples may be outside by as much as the
+   present position but not more, so that the vehicle can always stay put or move back.
    The small strict margin absorbs the difference between the kinematic rollout and the
    true dynamics that are executed (well below 1e-3 m over Tc).
 5. *Selection.* The least cost J among the admissible rollouts, J being the objective of
@@ -50,7 +53,12 @@ Every Tc, from the executed state z(t):
 
 Waypoints switch as in Procedure 1: when p(t) is in the disc of waypoint i and sees it
 (and, so that the new corridor set still contains the vehicle, p(t) lies in the cells of
-waypoint i + 1). The run stops when the SPEC §3 success test holds at two consecutive
+waypoint i + 1); the terminal phase starts when p(t) is in the last disc and sees the goal.
+"Sees" is the SPEC's a ⇌ b against the inflated obstacles, or both points lying in one
+(convex) corridor cell in use, so that the segment is in the free space anyway: DSP's
+rollouts may cut through the inflated margin (cells keep only the clearance c), and from
+there a waypoint on the inflated boundary is never "visible" although it is reachable
+(observed: terrain c, ASV, parked 0.04 m from waypoint 2 for 250 s). The run stops when the SPEC §3 success test holds at two consecutive
 steps of the terminal phase, or at Tp. steps.csv rows: phase navigation/terminal,
 ``accepted`` (an admissible rollout existed), ``objective`` J of the chosen rollout,
 ``solve_time_s`` (sampling, rollout, checks and selection), ``iterations = 1``,
@@ -245,11 +253,13 @@ class FreeSpace:
         self.fp = float(footprint)
 
     @staticmethod
-    def in_cells(pts: np.ndarray, cells) -> np.ndarray:
-        ok = np.zeros(pts.shape[:-1], bool)
-        for c in cells:
-            ok |= np.max(pts @ c.A.T - c.b, axis=-1) <= CELL_TOL_M + GEOM_TOL
-        return ok
+    def cell_excess(pts: np.ndarray, cells) -> np.ndarray:
+        """How far (m) points (..., 2) lie outside the union of the cells (<= 0 inside)."""
+        return np.min(np.stack([np.max(pts @ c.A.T - c.b, axis=-1) for c in cells]), axis=0)
+
+    @classmethod
+    def in_cells(cls, pts: np.ndarray, cells) -> np.ndarray:
+        return cls.cell_excess(pts, cells) <= CELL_TOL_M + GEOM_TOL
 
     def clear(self, pts: np.ndarray) -> np.ndarray:
         need = self.fp + CLEAR_MARGIN_M
@@ -267,9 +277,15 @@ class FreeSpace:
         return ok
 
     def admissible(self, pts: np.ndarray, cells) -> np.ndarray:
-        """(N,) rollouts whose dense samples (excluding sample 0, the present position) are free."""
+        """(N,) rollouts whose dense samples (excluding sample 0, the present position) are free.
+
+        Recovery: when the vehicle itself is already outside the cells (ASV sway drift while
+        braking), samples may lie outside them too, but never farther out than it is now;
+        the footprint clearance stays strict.
+        """
         P = pts[:, 1:]
-        ok = np.all(self.in_cells(P, cells), axis=1)
+        allowed = max(CELL_TOL_M, float(self.cell_excess(pts[0, 0], cells))) + GEOM_TOL
+        ok = np.all(self.cell_excess(P, cells) <= allowed, axis=1)
         if ok.any():
             sub = np.flatnonzero(ok)
             ok[sub] = np.all(self.clear(P[sub]), axis=1)
@@ -305,8 +321,12 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     N = len(wps)
     union = route.union
 
-    def visible(a, b) -> bool:
-        return segment_visible(np.asarray(a)[:2], np.asarray(b)[:2], union)
+    def sees(p, w, cells) -> bool:
+        """p sees w: the segment misses the inflated obstacles, or one convex cell holds both."""
+        p, w = np.asarray(p, float)[:2], np.asarray(w, float)[:2]
+        if segment_visible(p, w, union):
+            return True
+        return any(bool(np.all(FreeSpace.in_cells(np.stack([p, w]), [c]))) for c in cells)
 
     z = V.rest_state(*route.start)
     t, i = 0.0, 0
@@ -317,7 +337,8 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     n_stop = 0
     eps_t = 1e-9
     while t < V.Tp - eps_t:
-        if phase == "navigation" and i == N - 1 and np.hypot(*(z[:2] - goal[:2])) <= radii[-1] and visible(goal, z):
+        if (phase == "navigation" and i == N - 1 and np.hypot(*(z[:2] - goal[:2])) <= radii[-1]
+                and sees(z, goal, cells_for_waypoint(route.cells, N - 1))):
             phase = "terminal"
         if phase == "terminal":
             ok_now = success(z, goal, V, prc)
@@ -361,7 +382,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         z = zs[-1].copy()
         t += V.Tc
         if phase == "navigation" and i <= N - 2:
-            if (np.hypot(*(z[:2] - wps[i])) <= radii[i] and visible(wps[i], z)
+            if (np.hypot(*(z[:2] - wps[i])) <= radii[i] and sees(z, wps[i], cells)
                     and bool(free.in_cells(z[None, :2], cells_for_waypoint(route.cells, i + 1))[0])):
                 i += 1
         if progress is not None:
