@@ -10,3 +10,4 @@ output: ../results
 overrides:
   cno.particles: 4
   cno.max_iterations: 2
+  horizon.Tp: 120.0

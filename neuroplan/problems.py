@@ -176,20 +176,21 @@ class HorizonProblem:
         self.x_sym, self.p_sym = x, p
         self.f_sym, self.f_raw_sym, self.g_sym, self.h_sym = f, f_raw, g, heq
         inv_fs = 1.0 / f_scale
-        self.f_fgh = ca.Function("fgh", [x, p], [f, g, heq], ["x", "p"], ["f", "g", "h"])
+        dn = ca.densify
+        self.f_fgh = ca.Function("fgh", [x, p], [f, dn(g), dn(heq)], ["x", "p"], ["f", "g", "h"])
         self.f_raw = ca.Function("f_raw", [x, p], [f_raw])
         grad_f = ca.gradient(f, x)
         J_r = ca.jacobian(r, x) * ca.sqrt(inv_fs)  # residuals of the scaled objective
         self.f_derivs = ca.Function(
             "derivs", [x, p],
-            [f, grad_f, J_r, g, ca.jacobian(g, x), heq, ca.jacobian(heq, x)],
+            [f, dn(grad_f), dn(J_r), dn(g), dn(ca.jacobian(g, x)), dn(heq), dn(ca.jacobian(heq, x))],
             ["x", "p"], ["f", "grad_f", "J_r", "g", "J_g", "h", "J_h"],
         )
         # Hessian of the Lagrangian f + w.g + v.h (for the regularised-Newton metric)
         w = ca.SX.sym("w", self.n_g)
         v = ca.SX.sym("v", self.n_h)
         hess = ca.hessian(f + ca.dot(w, g) + (ca.dot(v, heq) if self.n_h else 0), x)[0]
-        self.f_hess = ca.Function("lag_hessian", [x, p, w, v], [hess], ["x", "p", "w", "v"], ["H"])
+        self.f_hess = ca.Function("lag_hessian", [x, p, w, v], [dn(hess)], ["x", "p", "w", "v"], ["H"])
         self.f_states = ca.Function("states", [x, p], [ca.horzcat(*zs).T])
         self._maps: dict = {}
         if self.jit:
@@ -207,44 +208,51 @@ class HorizonProblem:
         return -_smax([-v for v in vals], beta) + ca.log(n_c) / beta
 
     # ------------------------------------------------------------------ numeric, batched
-    def _mapped(self, fun: ca.Function, M: int) -> ca.Function:
+    def _call(self, fun: ca.Function, args: list[np.ndarray], shapes: list[tuple]) -> list[np.ndarray]:
+        """Evaluate ``fun.map(M)`` through a zero-copy buffer (CasADi is column-major).
+
+        ``args`` are (M, k) arrays (candidates along axis 0), which is exactly the memory
+        layout of the mapped (k, M) inputs; output j is returned as an array of shape
+        (M, *shapes[j]) in CasADi's column-major order (callers transpose matrices).
+        """
+        M = args[0].shape[0]
         key = (fun.name(), M)
         if key not in self._maps:
-            self._maps[key] = fun.map(M)
-        return self._maps[key]
+            self._maps[key] = fun.map(M).buffer()
+        buf, trigger = self._maps[key]
+        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
+        outs = [np.empty((M, *sh)) for sh in shapes]
+        for i, a in enumerate(ins):
+            buf.set_arg(i, memoryview(a))
+        for j, o in enumerate(outs):
+            buf.set_res(j, memoryview(o))
+        trigger()
+        return outs
 
     def fgh(self, X: np.ndarray, pvec: np.ndarray):
         """Scaled f (M,), g (M, n_g), h (M, n_h) for candidates X (M, n)."""
         X = np.atleast_2d(X)
-        M = X.shape[0]
-        out = self._mapped(self.f_fgh, M)(X.T, np.repeat(pvec[:, None], M, axis=1))
-        f, g, h = (np.asarray(o.full()) for o in out)
-        return f.ravel(), g.T.reshape(M, self.n_g), h.T.reshape(M, self.n_h)
+        Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
+        f, g, h = self._call(self.f_fgh, [X, Pm], [(), (self.n_g,), (self.n_h,)])
+        return f, g, h
 
     def derivs(self, X: np.ndarray, pvec: np.ndarray) -> dict:
         """f, grad f, J_r, g, J_g, h, J_h for candidates X (M, n), batched along axis 0."""
         X = np.atleast_2d(X)
-        M = X.shape[0]
-        out = self._mapped(self.f_derivs, M)(X.T, np.repeat(pvec[:, None], M, axis=1))
-        f, gf, Jr, g, Jg, h, Jh = (np.asarray(o.full()) for o in out)
+        Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
         n = self.n
-        return {
-            "f": f.ravel(),
-            "grad_f": gf.T.reshape(M, n),
-            # mapped matrix outputs are horizontally concatenated: (rows, M*n)
-            "J_r": Jr.reshape(self.n_r, M, n).transpose(1, 0, 2),
-            "g": g.T.reshape(M, self.n_g),
-            "J_g": Jg.reshape(self.n_g, M, n).transpose(1, 0, 2),
-            "h": h.T.reshape(M, self.n_h),
-            "J_h": Jh.reshape(self.n_h, M, n).transpose(1, 0, 2) if self.n_h else np.zeros((M, 0, n)),
-        }
+        f, gf, Jr, g, Jg, h, Jh = self._call(
+            self.f_derivs, [X, Pm],
+            [(), (n,), (n, self.n_r), (self.n_g,), (n, self.n_g), (self.n_h,), (n, self.n_h)])
+        return {"f": f, "grad_f": gf, "J_r": Jr.transpose(0, 2, 1), "g": g, "J_g": Jg.transpose(0, 2, 1),
+                "h": h, "J_h": Jh.transpose(0, 2, 1)}
 
     def hessian(self, X: np.ndarray, pvec: np.ndarray, W: np.ndarray, Vh: np.ndarray) -> np.ndarray:
         """Hessian of f + w.g + v.h, (M, n, n), for candidates X (M, n) and weights W, Vh."""
         X = np.atleast_2d(X)
-        M = X.shape[0]
-        out = self._mapped(self.f_hess, M)(X.T, np.repeat(pvec[:, None], M, axis=1), W.T, Vh.T)
-        return np.asarray(out.full()).reshape(self.n, M, self.n).transpose(1, 0, 2)
+        Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
+        (H,) = self._call(self.f_hess, [X, Pm, W, Vh], [(self.n, self.n)])
+        return H.transpose(0, 2, 1)
 
     def objective(self, x: np.ndarray, pvec: np.ndarray) -> float:
         """Unscaled objective J of one candidate."""

@@ -63,6 +63,7 @@ class CNO:
         self.div_thr = float(c["diversity_threshold"])
         self.p_m = float(c["mutation_prob"])
         self.g_w, self.zeta = float(c["wavelet_g"]), float(c["wavelet_zeta"])
+        self.improve_tol = float(c.get("improve_tol", 1e-9))
 
     def fitness(self, f: np.ndarray, viol: np.ndarray) -> np.ndarray:
         """Feasibility-first fitness: f if feasible, else FEAS_OFFSET + violation.
@@ -111,7 +112,7 @@ class CNO:
             pbest[better], pfit[better] = res.x[better], fit[better]
             ib = int(np.argmin(fit))
             if fit[ib] < gfit:
-                significant = not np.isfinite(gfit) or fit[ib] < gfit - 1e-9 * max(1.0, abs(gfit))
+                significant = not np.isfinite(gfit) or fit[ib] < gfit - self.improve_tol * max(1.0, abs(gfit))
                 gbest, gfit, gf, gviol = res.x[ib].copy(), float(fit[ib]), float(res.f[ib]), float(res.violation[ib])
                 if record and res.trace is not None:
                     trace = {"t": res.trace["t"][:, ib], "x": res.trace["x"][:, ib],

@@ -92,9 +92,9 @@ class NeurodynamicModel:
 
     def grad_L(self, d, lam, mu):
         a = np.maximum(lam + self.rho * d["g"], 0.0)
-        grad = d["grad_f"] + np.einsum("mgn,mg->mn", d["J_g"], a)
+        grad = d["grad_f"] + (a[:, None, :] @ d["J_g"])[:, 0]
         if d["h"].shape[1]:
-            grad += np.einsum("mhn,mh->mn", d["J_h"], mu + self.rho * d["h"])
+            grad += ((mu + self.rho * d["h"])[:, None, :] @ d["J_h"])[:, 0]
         return grad, a
 
     def metric_matrix(self, X, d, grad, a, mu=None):
@@ -122,12 +122,13 @@ class NeurodynamicModel:
             ev = np.maximum(np.abs(ev), floor)
             H = np.einsum("mij,mj,mkj->mik", U, ev, U)
         else:
-            H = 2.0 * np.einsum("mrn,mrk->mnk", Jr, Jr)
+            Jr_t = Jr.transpose(0, 2, 1)
+            H = 2.0 * (Jr_t @ Jr)
         near = (a > 0) | (d["g"] > -self.near)
         Jga = Jg * near[:, :, None]
-        H = H + rho * np.einsum("mgn,mgk->mnk", Jga, Jga)
+        H = H + rho * (Jga.transpose(0, 2, 1) @ Jga)
         if d["h"].shape[1]:
-            H += rho * np.einsum("mhn,mhk->mnk", d["J_h"], d["J_h"])
+            H += rho * (d["J_h"].transpose(0, 2, 1) @ d["J_h"])
         keep = ~active
         H *= keep[:, :, None] & keep[:, None, :]
         return H, active
