@@ -434,7 +434,7 @@ def check_against_default(value: Any, default: Any, file, key: str) -> Any:
     if isinstance(default, list):
         if not isinstance(value, list) or len(value) != len(default):
             raise ConfigError(file, key, f"expected a list of {len(default)} values, got {_show(value)}")
-        return [check_against_default(v, d0, file, f"{key}[{i}]") for i, (v, d0) in enumerate(zip(value, default))]
+        return [check_against_default(v, d0, file, f"{key}[{i}]") for i, (v, d0) in enumerate(zip(value, default, strict=True))]
     if default is None:
         return value
     raise ConfigError(file, key, "cannot be overridden")

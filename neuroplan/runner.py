@@ -27,9 +27,9 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "N
 
 def expand_cases(exp: Experiment, extra_overrides: dict | None = None) -> list[dict]:
     """Every case of the grid as a resolved run config, validated."""
+    from .config import vehicle_from_resolved
     from .gridpath import plan_routes
     from .vehicles import make_vehicle
-    from .config import vehicle_from_resolved
 
     defaults = load_defaults()
     cases = []

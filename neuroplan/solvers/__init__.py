@@ -16,14 +16,17 @@ class NDPSolver:
         self.cno = CNO(problem, resolved["neuro"], resolved["cno"])
 
     def solve(self, pvec, warm, rng, budget_s, record=False) -> SolveResult:
-        return self.cno.solve(pvec, warm, rng, budget_s, record and bool(self.cno.model and True))
+        return self.cno.solve(pvec, warm, rng, budget_s, record)
 
 
 def make_solver_factory(resolved: dict):
     planner = resolved["run"]["planner"]
     if planner == "ndp":
         return lambda problem: NDPSolver(problem, resolved)
-    raise NotImplementedError(f"planner {planner!r} is not available yet")
+    if planner == "ipopt":
+        from .ipopt import IpoptSolver
+        return lambda problem: IpoptSolver(problem, resolved)
+    raise ValueError(f"planner {planner!r} has no horizon-problem solver (dsp runs its own loop)")
 
 
 __all__ = ["CNO", "SolveResult", "NDPSolver", "make_solver_factory"]

@@ -90,7 +90,7 @@ class CNO:
               budget_s: float | None = None, record: bool = False) -> SolveResult:
         t0 = time.perf_counter()
         deadline = None if budget_s is None else t0 + budget_s
-        P, M, n = self.problem, self.M, self.problem.n
+        M, n = self.M, self.problem.n
         X = rng.uniform(-1.0, 1.0, (M, n))
         for i, w0 in enumerate(warm[:M]):
             X[i] = np.clip(w0, -1.0, 1.0)

@@ -167,7 +167,8 @@ class NeurodynamicModel:
         steps = 0
         nu = np.full(M, self.lm0)
         omega = np.full(M, self.omega0)
-        for steps in range(1, self.max_steps + 1):
+        for step_no in range(1, self.max_steps + 1):
+            steps = step_no
             grad, a = self.grad_L(d, lam, mu)
             H, act = self.metric_matrix(X, d, grad, a, mu)
             step = self.direction(H, act, grad, nu)

@@ -1,0 +1,100 @@
+"""Horizon problems (4)/(5): exact derivatives against finite differences, packing, G."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from neuroplan.config import load_defaults, load_vehicle
+from neuroplan.geometry import Cell, G_numpy
+from neuroplan.problems import HorizonProblem, ProblemData
+from neuroplan.vehicles import make_vehicle
+
+D = load_defaults()
+
+
+def _cells():
+    c1 = Cell.from_vertices([[0.3, 0.3], [3.0, 0.3], [3.0, 1.5], [0.3, 1.5]])
+    c2 = Cell.from_vertices([[2.0, 0.3], [3.0, 0.3], [3.0, 4.0], [2.0, 4.0]])
+    return [c1, c2]
+
+
+def _pack(P, V, cells, target=(2.5, 2.0, 0.5), fs=1.0):
+    F = max(c.n_facets for c in cells)
+    A = np.zeros((len(cells), F, 2))
+    b = np.zeros((len(cells), F))
+    for k, c in enumerate(cells):
+        A[k], b[k] = c.A, c.b
+    z0 = V.rest_state(1.0, 1.0, 0.3)
+    return P.pack(ProblemData(z0, np.array(target), A, b, len(cells), fs))
+
+
+@pytest.fixture(scope="module", params=[("uwv", "navigate"), ("uwv", "terminal"), ("asv", "navigate"), ("asv", "terminal")])
+def problem(request):
+    vname, kind = request.param
+    cfg = dict(D["problem"], jit=False)
+    V = make_vehicle(load_vehicle(vname))
+    return V, HorizonProblem(V, cfg, D["geometry"]["beta"], kind)
+
+
+def test_derivatives_match_finite_differences(problem):
+    V, P = problem
+    pv = _pack(P, V, _cells(), fs=3.0)
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-0.8, 0.8, (3, P.n))
+    d = P.derivs(X, pv)
+    eps = 1e-6
+    for i in range(3):
+        x = X[i]
+        E = np.eye(P.n) * eps
+        fp, gp, hp = P.fgh(x + E, pv)
+        fm, gm, hm = P.fgh(x - E, pv)
+        np.testing.assert_allclose(d["grad_f"][i], (fp - fm) / (2 * eps), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(d["J_g"][i], ((gp - gm) / (2 * eps)).T, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(d["J_h"][i], ((hp - hm) / (2 * eps)).T, rtol=1e-5, atol=1e-6)
+    # batch results equal single evaluations
+    for i in range(3):
+        di = P.derivs(X[i:i + 1], pv)
+        for k in d:
+            np.testing.assert_allclose(d[k][i], di[k][0], rtol=0, atol=1e-12)
+
+
+def test_states_match_vehicle_rollout(problem):
+    V, P = problem
+    pv = _pack(P, V, _cells())
+    x = np.random.default_rng(2).uniform(-1, 1, P.n)
+    np.testing.assert_allclose(P.states(x, pv), V.rollout(V.rest_state(1.0, 1.0, 0.3), P.taus(x)), atol=1e-12)
+    np.testing.assert_allclose(P.to_x(P.taus(x)), x)
+
+
+def test_objective_scale_does_not_move_minimiser(problem):
+    V, P = problem
+    x = np.random.default_rng(3).uniform(-1, 1, (2, P.n))
+    f1 = P.fgh(x, _pack(P, V, _cells(), fs=1.0))[0]
+    f7 = P.fgh(x, _pack(P, V, _cells(), fs=7.0))[0]
+    np.testing.assert_allclose(f1, 7.0 * f7, rtol=1e-12)
+    assert P.objective(x[0], _pack(P, V, _cells(), fs=7.0)) == pytest.approx(f1[0], rel=1e-12)
+
+
+def test_obstacle_constraint_matches_geometry_and_padding():
+    V = make_vehicle(load_vehicle("uwv"))
+    P = HorizonProblem(V, dict(D["problem"], jit=False), D["geometry"]["beta"], "navigate")
+    cells = _cells()
+    x = np.random.default_rng(4).uniform(-1, 1, (5, P.n))
+    pv2 = _pack(P, V, cells)
+    g = P.fgh(x, pv2)[1]
+    obs = g[:, P.n_gvel:P.n_gvel + P.n_gobs] * D["problem"]["obstacle_scale"]
+    for i in range(5):
+        pos = P.states(x[i], pv2)[1:, :2]
+        np.testing.assert_allclose(obs[i], G_numpy(pos, cells, D["geometry"]["beta"]), atol=1e-9)
+        # conservative: G <= 0 implies the point lies in some cell
+        inside = np.array([any(c.contains(p) for c in cells) for p in pos])
+        assert np.all(inside[obs[i] <= 0])
+
+
+def test_rest_plan_is_feasible_and_ends_at_rest():
+    for vname in ("uwv", "asv"):
+        V = make_vehicle(load_vehicle(vname))
+        P = HorizonProblem(V, dict(D["problem"], jit=False), D["geometry"]["beta"], "navigate")
+        f, g, h = P.fgh(np.zeros((1, P.n)), _pack(P, V, _cells()))
+        assert P.violation(g, h)[0] == 0.0
