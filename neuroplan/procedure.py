@@ -35,6 +35,7 @@ from .config import Terrain, terrain_from_resolved, vehicle_from_resolved
 from .geometry import cells_for_waypoint, segment_visible
 from .gridpath import Route, plan_route
 from .problems import HorizonProblem, ProblemData
+from .solvers.cno import SolveResult
 from .vehicles import Vehicle, make_vehicle
 from .vehicles.base import wrap_angle
 
@@ -222,18 +223,24 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             warm.append(shifted)
         record = n_solves < record_n or (kind == "terminal" and "terminal_x" not in neurons)
         t0 = time.perf_counter()
-        res = solvers[kind].solve(pvec, warm, rng, budget, record)
+        try:
+            with np.errstate(all="ignore"):
+                res = solvers[kind].solve(pvec, warm, rng, budget, record)
+        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
+            # a numerical fault inside the solver counts as a failed solve: the backup carries on
+            res = SolveResult(None, float("nan"), False, float("inf"), 0, 0, 0.0, 0.0, False, None,
+                              f"solver error: {type(exc).__name__}")
         solve_time = time.perf_counter() - t0
         n_solves += 1
         # 3. acceptance test
         reason = ""
         if res.x is None or not np.all(np.isfinite(res.x)):
-            reason = "solver failed"
+            reason = res.failure if res.failure.startswith("solver error") else "solver failed"
             x_star = None
         else:
             x_star = np.clip(res.x, -1.0, 1.0)
         if x_star is not None and not res.feasible:
-            reason = res.failure or "infeasible"
+            reason = ("budget expired, " if getattr(res, "timed_out", False) else "") + (res.failure or "infeasible")
         if x_star is not None and not reason:
             taus = prob.taus(x_star)
             zs = V.rollout(z, taus)

@@ -75,3 +75,45 @@ def test_stalled_at_rest_makes_progress_through_backup():
     assert d1 < d0 - 0.1  # and drove toward it
     assert (~out.steps["accepted"]).sum() >= 1
     assert set(out.steps.loc[~out.steps["accepted"], "reason"]) <= {"no progress"}
+
+
+class NaNSolver:
+    """A neurodynamic model that blows up: every derivative evaluation returns NaN."""
+
+    def __init__(self, problem):
+        from neuroplan.solvers.cno import CNO
+        D = __import__("neuroplan.config", fromlist=["load_defaults"]).load_defaults()
+        self.problem = problem
+        self.cno = CNO(problem, D["neuro"], dict(D["cno"], particles=3, max_iterations=2))
+        real = problem.derivs
+
+        def poisoned(X, pvec):
+            d = real(X, pvec)
+            d["grad_f"] = d["grad_f"] * np.nan
+            return d
+        self._poisoned = poisoned
+
+    def solve(self, pvec, warm, rng, budget_s, record=False):
+        orig = self.problem.derivs
+        self.problem.derivs = self._poisoned
+        try:
+            return self.cno.solve(pvec, warm, rng, budget_s, record)
+        finally:
+            self.problem.derivs = orig
+
+
+class RaisingSolver(FailingSolver):
+    def solve(self, pvec, warm, rng, budget_s, record=False):
+        raise np.linalg.LinAlgError("singular matrix")
+
+
+@pytest.mark.parametrize("solver", [NaNSolver, RaisingSolver])
+def test_numerical_faults_fall_back_to_backup(solver, tmp_path):
+    r = _resolved(overrides={"horizon.Tp": 3.0})
+    r["problem"]["jit"] = False
+    out = run_procedure(r, solver, np.random.default_rng(0))
+    assert len(out.steps) == 6 and not out.steps["accepted"].any()
+    assert out.steps["reason"].str.len().min() > 0  # steps.csv records why
+    m = compute_metrics(r, out.trajectory, out.steps, out.wall_time_s)
+    v = verify_run(write_run_folder(tmp_path / "run", r, out.trajectory, out.steps, out.neurons, m))
+    assert v.dynamics_ok and v.collisions_ok and v.bounds_status == "pass"

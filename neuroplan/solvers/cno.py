@@ -73,7 +73,8 @@ class CNO:
         infeasible point ever beats a feasible one.
         """
         feas = viol <= self.feas_tol
-        return np.where(feas, np.minimum(f, FEAS_OFFSET), FEAS_OFFSET + np.maximum(viol, 1e-300))
+        fit = np.where(feas, np.minimum(f, FEAS_OFFSET), FEAS_OFFSET + np.maximum(viol, 1e-300))
+        return np.where(np.isfinite(fit), fit, np.inf)  # NaN (a numerical fault) never wins
 
     def mutate(self, X: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
         """Wavelet mutation of the initial states (SPEC §4.2 step 5), Omega = [-1, 1]^n."""

@@ -143,7 +143,12 @@ class NeurodynamicModel:
         diag = np.einsum("mnn->mn", H)
         scale = np.maximum(diag.max(axis=1), 1e-12)[:, None]
         D[:, idx, idx] = np.where(active, scale, diag) + nu[:, None] * scale
-        return np.linalg.solve(D, grad[..., None])[..., 0]
+        try:
+            return np.linalg.solve(D, grad[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # a singular or non-finite metric: pseudo-inverse
+            with np.errstate(all="ignore"):
+                D = np.where(np.isfinite(D), D, 0.0)
+                return (np.linalg.pinv(D) @ grad[..., None])[..., 0]
 
     def residual(self, X, step):
         """||-x + P_Omega(x - alpha D^-1 grad L)||_inf = ||eps x'||_inf."""
@@ -167,6 +172,7 @@ class NeurodynamicModel:
         steps = 0
         nu = np.full(M, self.lm0)
         omega = np.full(M, self.omega0)
+        diverged = np.zeros(M, bool)
         for step_no in range(1, self.max_steps + 1):
             steps = step_no
             grad, a = self.grad_L(d, lam, mu)
@@ -239,8 +245,15 @@ class NeurodynamicModel:
             evals += idx.size
             for key in d:
                 d[key][idx] = d_new[key]
-        f = d["f"]
-        viol = P.violation(d["g"], d["h"])
+            # numerical faults (NaN/inf from a diverging ODE or model): that model stops and
+            # counts as failed (infinite violation); the others go on
+            bad = ~(np.isfinite(d["f"]) & np.isfinite(d["grad_f"]).all(1) & np.isfinite(d["g"]).all(1)
+                    & np.isfinite(d["h"]).all(1) & np.isfinite(X).all(1) & np.isfinite(lam).all(1))
+            if bad.any():
+                diverged |= bad
+                active &= ~bad
+        f = np.where(diverged, np.inf, d["f"])
+        viol = np.where(diverged, np.inf, P.violation(d["g"], d["h"]))
         if record:
             trace = {k: np.array(v) for k, v in trace.items()}
-        return NeuroResult(X, lam, mu, f.copy(), viol, res, steps, evals, t_neuro, ~active, trace)
+        return NeuroResult(X, lam, mu, f.copy(), viol, res, steps, evals, t_neuro, ~active & ~diverged, trace)
