@@ -76,7 +76,10 @@ class HorizonProblem:
         V = vehicle
         self.K, self.m, self.nx, self.nv = V.K, V.m, V.nx, V.nv
         self.n = self.m * self.K
-        self.jit = bool(self.cfg.get("jit", False)) and shutil.which("gcc") is not None
+        # NEUROPLAN_JIT=0 forces interpreted functions (the test suite sets it: a cold
+        # compile costs minutes on a fresh machine); results agree to rounding
+        self.jit = (bool(self.cfg.get("jit", False)) and os.environ.get("NEUROPLAN_JIT", "1") != "0"
+                    and shutil.which("gcc") is not None)
         self._build()
 
     # ------------------------------------------------------------------ parameters

@@ -98,3 +98,22 @@ def test_rest_plan_is_feasible_and_ends_at_rest():
         P = HorizonProblem(V, dict(D["problem"], jit=False), D["geometry"]["beta"], "navigate")
         f, g, h = P.fgh(np.zeros((1, P.n)), _pack(P, V, _cells()))
         assert P.violation(g, h)[0] == 0.0
+
+
+def test_compiled_functions_agree(tmp_path, monkeypatch):
+    """The gcc-compiled problem functions (problem.jit) agree with the interpreted ones."""
+    import shutil
+
+    import casadi as ca
+
+    from neuroplan.problems import compiled
+    if shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("NEUROPLAN_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 3)
+    fn = ca.Function("toy", [x], [ca.densify(ca.jacobian(ca.vertcat(ca.sin(x[0]) * x[1], x[2] ** 3), x))])
+    fc = compiled(fn)
+    assert list(tmp_path.glob("toy-*.so")), "nothing compiled"
+    v = np.array([0.3, -1.2, 2.0])
+    np.testing.assert_allclose(np.asarray(fc(v)), np.asarray(fn(v)), rtol=1e-14)
+    assert compiled(fn).name() == "toy"  # second call loads the cached library
