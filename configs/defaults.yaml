@@ -46,6 +46,8 @@ cno:
   budget_s: 20.0               # wall-clock budget per solve; best feasible point or backup on expiry
 procedure:
   kappa: 0.1                   # m/rad, progress measure V_i
+  kappa_terminal: 0.01         # m/rad, terminal progress ||p - p_d|| + kappa_terminal |psi - psi_d|
+  terminal_reach: 0.01         # m; terminal auxiliary control drives to p_d beyond this, else turns to psi_d
   success_pos: 0.05            # m
   success_psi: 0.1             # rad
   rest_frac: 0.01              # at rest: every velocity within this fraction of its bound

@@ -121,7 +121,13 @@ def progress_measure(z: np.ndarray, p: np.ndarray, kappa: float) -> float:
 
 
 def terminal_measure(z: np.ndarray, goal: np.ndarray, kappa: float) -> float:
-    """||p - p_d|| + kappa |wrap(psi - psi_d)|: progress of the terminal phase."""
+    """||p - p_d|| + kappa |wrap(psi - psi_d)|: progress of the terminal phase.
+
+    kappa (``procedure.kappa_terminal``) is small (0.01 m/rad): reaching the goal position
+    counts for more than its heading, so that driving into the goal and then turning in
+    place (the terminal auxiliary control) is progress, while resting beside the goal with
+    the right heading is not.
+    """
     return float(np.hypot(*(z[:2] - goal[:2]))) + kappa * abs(wrap_angle(float(z[2] - goal[2])))
 
 
@@ -162,6 +168,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     budget = float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp" else float(resolved["ipopt"]["budget_s"])
     checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=2.0 * float(resolved["cno"]["feas_tol"]))
     kappa = float(prc["kappa"])
+    kappa_t = float(prc["kappa_terminal"])
     K, ne = V.K, V.n_exec
     nb = K - ne  # backup length on [t, t + dT]
     wps, radii = route.waypoints, route.radii
@@ -203,11 +210,17 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
                 break
             success_prev = ok_now
             recovering = False
-            aux_to = goal[:2]
+            # terminal auxiliary control in two stages: reach the goal position, then turn in
+            # place to the goal heading (a nonholonomic vehicle cannot remove a lateral
+            # offset without leaving the goal heading first)
+            aux_to = goal[:2] if np.hypot(*(backup_z[-1][:2] - goal[:2])) > prc["terminal_reach"] else None
             kind, target = "terminal", goal.copy()
             cells = cells_for_waypoint(route.cells, N - 1)
         # 1. extend the backup by the auxiliary control (a feasible candidate ending at rest)
-        ext_tau, ext_z = V.auxiliary_control(backup_z[-1], np.asarray(aux_to, float), V.Tc)
+        if aux_to is None:
+            ext_tau, ext_z = V.auxiliary_turn(backup_z[-1], float(goal[2]), V.Tc)
+        else:
+            ext_tau, ext_z = V.auxiliary_control(backup_z[-1], np.asarray(aux_to, float), V.Tc)
         bk_tau = np.vstack([backup_tau, ext_tau])
         bk_z = np.vstack([backup_z, ext_z[1:]])
         # 2. solve the horizon problem
@@ -254,7 +267,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
                 else:
                     if not visible(goal, zs[-1]):
                         reason = "end does not see goal"
-                    elif terminal_measure(zs[-1], goal, kappa) > terminal_measure(bk_z[-1], goal, kappa) + 1e-9:
+                    elif terminal_measure(zs[-1], goal, kappa_t) > terminal_measure(bk_z[-1], goal, kappa_t) + 1e-9:
                         reason = "no progress"
         accepted = not reason
         if accepted:

@@ -279,6 +279,31 @@ class Vehicle(ABC):
         tau_arr = np.clip(tau_arr, -self.tau_max, self.tau_max)
         return tau_arr, self.rollout(z0, tau_arr)
 
+    def auxiliary_turn(self, z_a: np.ndarray, psi_target: float, duration: float, *,
+                       tau_margin: float = 0.9, nu_margin: float = 0.99) -> tuple[np.ndarray, np.ndarray]:
+        """Turn in place toward heading ``psi_target`` (rad) with the bang-bang yaw profile of
+        :meth:`auxiliary_control`, as far as fits in ``duration``, ending at rest.
+
+        Used in the terminal phase once the position is reached: the remaining heading
+        error is removed without leaving the goal (turning in place does not move p).
+        Returns (taus (n, m), states (n+1, nx)).
+        """
+        n = int(round(float(duration) / self.h))
+        z0 = np.asarray(z_a, float).reshape(self.nx)
+        if n <= 0:
+            return np.zeros((0, self.m)), z0[None].copy()
+        z = [float(v) for v in z0]
+        taus: list[list[float]] = []
+        err = wrap_angle(float(psi_target) - z[2])
+        if abs(err) > 1e-9:
+            mode = self.motion_mode("turn", 1 if err >= 0 else -1, tau_margin, nu_margin)
+            w, ts, _ = self._plan_profile(mode, abs(err), n)
+            z = self._track(z, mode, w, ts, taus)
+        while len(taus) < n:                              # hold at rest
+            z = self._track(z, None, [0.0, 0.0], [0.0], taus)
+        tau_arr = np.clip(np.array(taus, float).reshape(n, self.m), -self.tau_max, self.tau_max)
+        return tau_arr, self.rollout(z0, tau_arr)
+
     # -- scalar model -------------------------------------------------------------------
     def _scalar_step(self, mode: MotionMode, w: float, tau_s: float) -> tuple[float, float]:
         """RK4 of ``mu w' = tau_s − damp(w)``, ``pos' = gain w``: (w_next, displacement)."""
