@@ -233,6 +233,7 @@ def test_dsp_bound_violations_are_reported_not_failed(tmp_path):
 
 def test_negative_surge_breaks_the_one_sided_bound(tmp_path):
     cfg = make_config("asv")
+    cfg["vehicle"]["bounds"]["nu_min"][0] = 0.0  # the strict one-sided bound u >= 0
     taus = np.zeros((30, 2))
     taus[:5, 0] = -2.0  # reverse thrust from rest: u < 0 although nu_min[u] = 0
     traj = simulate(cfg, taus)

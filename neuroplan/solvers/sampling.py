@@ -103,7 +103,8 @@ class CommandModel:
             tau = float(np.min(V.tau_max))
             self.acc = accel_factor * np.array([r * tau / (V.m11 + V.m12), (r / b) * tau / (V.m11 - V.m12)])
         elif V.model == "asv":
-            self.lo = np.array([V.nu_min[0], V.nu_min[2]], float)
+            # SPEC §4.4: 0 <= u <= u_max (the planner's small creep allowance below 0 is not sampled)
+            self.lo = np.array([max(V.nu_min[0], 0.0), V.nu_min[2]], float)
             self.hi = np.array([V.nu_max[0], V.nu_max[2]], float)
             self.acc = accel_factor * np.array([V.tau_max[0] / V.m11, V.tau_max[1] / V.m33])
         else:  # pragma: no cover - only the two SPEC vehicles exist
