@@ -166,7 +166,8 @@ class HorizonProblem:
             f_rest = c["xi_h"] * (ca.sqrt(dx * dx + dy * dy + c["eps_h"] ** 2) - (dx * ca.cos(psiK) + dy * ca.sin(psiK)))
         g_term = []
         for j, tol in V.terminal_tol:
-            g_term += [(z[3 + j] - tol) / s[j], (-z[3 + j] - tol) / s[j]]
+            # (4e) |nu_Kj| <= tol, backed off like (4c) so an accepted point keeps the true tolerance
+            g_term += [(z[3 + j] - tol) / s[j] + bm, (-z[3 + j] - tol) / s[j] + bm]
         h_eq = [z[3 + j] / s[j] for j in V.rest_equal]
 
         r = ca.vertcat(*res)
