@@ -1,0 +1,8 @@
+# bad terrain for the bad-input corpus (tests/test_bad_inputs.py)
+box: [0, 4, 0, 3]
+inflation: 0.2
+obstacles:
+  - rect: [1.8, 2.2, 1.9, 3.0]
+starts: [[0.7, 1.0, 0.0]]
+goal: [2.0, 2.5, 0.0]
+

@@ -1,0 +1,8 @@
+# bad terrain for the bad-input corpus (tests/test_bad_inputs.py)
+box: [0, 4, 0, 3]
+inflation: 0.2
+obstacles:
+  - rect: [1.8, 2.2, 1.9, 3.0]
+starts: [[2.0, 1.75, 0.0]]
+goal: [3.0, 1.2, 0.0]
+

@@ -1,0 +1,9 @@
+# bad terrain for the bad-input corpus (tests/test_bad_inputs.py)
+box: [0, 4, 0, 3]
+inflation: 0.2
+obstacles:
+  - rect: [1.8, 2.2, 1.9, 3.0]
+  - rect: [3.0, 3.3, 2.0, 2.0000000001]
+starts: [[0.7, 1.0, 0.0]]
+goal: [3.0, 1.2, 0.0]
+

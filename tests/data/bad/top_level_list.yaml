@@ -1,0 +1,3 @@
+# bad input: a list, not a mapping
+- terrains: [quick]
+- vehicles: [uwv]

@@ -1,0 +1,4 @@
+# bad input: an unknown terrain name
+terrains: [zz]
+vehicles: [uwv]
+output: out

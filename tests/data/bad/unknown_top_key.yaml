@@ -1,0 +1,5 @@
+# bad input: a misspelt top-level key
+terrains: [quick]
+vehicles: [uwv]
+planner: [ndp]
+output: out

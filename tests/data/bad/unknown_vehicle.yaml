@@ -1,0 +1,4 @@
+# bad input: an unknown vehicle name
+terrains: [quick]
+vehicles: [tank]
+output: out
