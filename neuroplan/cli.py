@@ -50,6 +50,23 @@ def run(experiment: Path = typer.Argument(..., help="experiment YAML (SPEC §9)"
 
 
 @app.command()
+def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experiment and a grid of overrides"),
+          executor: str = typer.Option("process", "--executor", help="process | serial | dask"),
+          jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="process workers (default: all cores)"),
+          scheduler: Optional[str] = typer.Option(None, "--scheduler", help="dask scheduler address tcp://HOST:PORT"),
+          dask_local: Optional[int] = typer.Option(None, "--dask-local", help="start a local Dask cluster of N workers"),
+          force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete")) -> None:
+    """Run a sweep: every combination of the grid, resumable, on a process pool or a Dask cluster."""
+    from .sweep import run_sweep
+    try:
+        code = run_sweep(sweep_file, executor=executor, jobs=jobs, scheduler=scheduler, dask_local=dask_local,
+                         force=force)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
+@app.command()
 def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or experiment folders)")) -> None:
     """Independently re-check finished runs (SPEC §5); exit 1 on any failure."""
     from .verify import verify_command
