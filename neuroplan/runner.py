@@ -82,13 +82,21 @@ def _init_worker():
         os.environ[v] = "1"
 
 
-def check_output(exp: Experiment) -> Path:
+def check_output(exp: Experiment, create: bool = True) -> Path:
+    """The experiment's output folder; refuses (ConfigError) an unwritable one before creating
+    anything: the write test runs in the nearest existing folder above it."""
     out = Path(exp.output) / exp.name
+    anchor = out
+    while not anchor.exists() and anchor != anchor.parent:
+        anchor = anchor.parent
+    if not anchor.is_dir() or not os.access(anchor, os.W_OK | os.X_OK):
+        raise ConfigError(exp.source, "output", f"cannot write to {out}: {anchor} is not a writable folder")
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".write-test-{os.getpid()}"
+        probe = anchor / f".write-test-{os.getpid()}"
         probe.write_text("")
         probe.unlink()
+        if create:
+            out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(exp.source, "output", f"cannot write to {out}: {exc.strerror or exc}") from None
     return out
