@@ -481,6 +481,8 @@ def figure_timeseries(data: ExperimentRuns, model: str, terrain: str, kind: str,
             if t_cut == t_cut:
                 ax.set_xlim(-0.01 * t_cut, t_cut)
         axes[-1, c].set_xlabel("time t (s)")
+    order = [PLANNER_LABEL[p] for p in PLANNERS] + ["bounds", "goal"]
+    legend = {k: legend[k] for k in order if k in legend}
     if legend:
         fig.legend(list(legend.values()), list(legend.keys()), loc="outside lower center", ncol=len(legend),
                    fontsize=9, frameon=False)
