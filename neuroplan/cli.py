@@ -63,6 +63,8 @@ def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experi
                          force=force)
     except ConfigError as exc:
         _fail(exc)
+    except KeyboardInterrupt:  # outside the cases (validation, aggregation)
+        raise typer.Exit(130) from None
     raise typer.Exit(code)
 
 

@@ -19,10 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, Experiment, load_defaults, load_experiment, resolve_case, run_id
+from .executors import abandon, make_executor
 from .results import compute_metrics, is_complete, rebuild_metrics_csv, write_run_folder
-
-#: BLAS/OpenMP threads inside workers (one worker per core)
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
 def expand_cases(exp: Experiment, extra_overrides: dict | None = None) -> list[dict]:
@@ -75,11 +73,6 @@ def run_case(resolved: dict, out_dir: str, progress_queue=None) -> dict:
     metrics["run_id"] = rid
     write_run_folder(Path(out_dir) / rid, resolved, out.trajectory, out.steps, out.neurons, metrics)
     return metrics
-
-
-def _init_worker():
-    for v in _THREAD_VARS:
-        os.environ[v] = "1"
 
 
 def check_output(exp: Experiment, create: bool = True) -> Path:
@@ -137,25 +130,14 @@ def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bo
             manager = ctx.Manager()
             q = manager.Queue()
             tasks = {}
-            with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker) as ex:
+            with make_executor("process", jobs) as ex:
                 futs = {ex.submit(run_case, c, str(out), q): run_id(c) for c in todo}
                 pending = set(futs)
-                while pending:
-                    done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
-                    while not q.empty():
-                        rid, t, w, st = q.get()
-                        if rid not in tasks:
-                            tasks[rid] = bar.add_task(f"  {rid}", total=None, info="")
-                        bar.update(tasks[rid], info=f"t={t:6.1f}s wp={w} solve={st * 1e3:5.0f}ms")
-                    for f in done:
-                        rid = futs[f]
-                        try:
-                            results[rid] = f.result()
-                        except Exception as exc:
-                            failures.append(f"{rid}: {type(exc).__name__}: {exc}")
-                        if rid in tasks:
-                            bar.remove_task(tasks.pop(rid))
-                        bar.advance(overall)
+                try:
+                    _drain(bar, overall, tasks, futs, pending, q, results, failures)
+                except KeyboardInterrupt:
+                    abandon(ex)  # workers ignore SIGINT; run folders are atomic, nothing half-written
+                    raise
             manager.shutdown()
     rebuild_metrics_csv(out)
     print_summary(out, cases)
@@ -163,6 +145,26 @@ def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bo
         print(f"neuroplan: case failed: {f}")
     missed = [run_id(c) for c in cases if not _succeeded(out / run_id(c))]
     return 1 if (missed or failures) else 0
+
+
+def _drain(bar, overall, tasks, futs, pending, q, results, failures) -> None:
+    """Collect finished cases and progress messages until every case is done."""
+    while pending:
+        done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+        while not q.empty():
+            rid, t, w, st = q.get()
+            if rid not in tasks:
+                tasks[rid] = bar.add_task(f"  {rid}", total=None, info="")
+            bar.update(tasks[rid], info=f"t={t:6.1f}s wp={w} solve={st * 1e3:5.0f}ms")
+        for f in done:
+            rid = futs[f]
+            try:
+                results[rid] = f.result()
+            except Exception as exc:
+                failures.append(f"{rid}: {type(exc).__name__}: {exc}")
+            if rid in tasks:
+                bar.remove_task(tasks.pop(rid))
+            bar.advance(overall)
 
 
 def _succeeded(run_dir: Path) -> bool:
@@ -193,4 +195,5 @@ def print_summary(out: Path, cases: list[dict]) -> None:
         table.add_column(c)
     for _, row in df[cols].iterrows():
         table.add_row(*[f"{v:.3g}" if isinstance(v, float) else str(v) for v in row.values])
-    Console().print(table)
+    import sys
+    Console(width=None if sys.stdout.isatty() else 160).print(table)
