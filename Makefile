@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test lint reproduce reproduce-ci bench terrains clean
+.PHONY: setup test lint reproduce reproduce-ci terrains clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -28,8 +28,21 @@ terrains: $(STAMP)
 	done; done
 	@echo "terrain figures in results/terrains/"
 
-# Until the paper experiment lands, the main job draws every terrain with its paths.
-reproduce: terrains
+# The main job: the paper's experiment (configs/paper.yaml) on all cores, then Figs. 1-10
+# and Table I redrawn from the saved run folders.
+reproduce: $(STAMP)
+	$(BIN)/neuroplan run configs/paper.yaml; rc=$$?; [ $$rc -le 1 ] || exit $$rc
+	$(BIN)/neuroplan verify results/paper/*-ndp-*
+	$(BIN)/neuroplan plot results/paper
+	@echo "figures: results/paper/figures/ (fig01.png ... fig10.png, table1.csv)"
+
+# CI's check that the pipeline reproduces: a reduced paper experiment (terrains a and d,
+# both vehicles, start 0, NDP and DSP), every NDP run verified, all ten figures drawn.
+reproduce-ci: $(STAMP)
+	$(BIN)/neuroplan run configs/paper-ci.yaml; rc=$$?; [ $$rc -le 1 ] || exit $$rc
+	$(BIN)/neuroplan verify results/paper-ci/*-ndp-*
+	$(BIN)/neuroplan plot results/paper-ci
+	@echo "figures: results/paper-ci/figures/"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis
