@@ -69,6 +69,19 @@ def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experi
 
 
 @app.command()
+def plot(exp_dir: Path = typer.Argument(..., help="experiment folder, e.g. results/paper")) -> None:
+    """Redraw Figs. 1-10 and Table I from saved run folders alone (no re-planning)."""
+    from .plots.figures import plot_experiment
+    try:
+        paths = plot_experiment(exp_dir)
+    except ConfigError as exc:
+        _fail(exc)
+    for p in paths:
+        print(p)
+    raise typer.Exit(0)
+
+
+@app.command()
 def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or experiment folders)")) -> None:
     """Independently re-check finished runs (SPEC §5); exit 1 on any failure."""
     from .verify import verify_command
