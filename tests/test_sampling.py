@@ -73,6 +73,15 @@ def test_dsp_uwv_terrain_a_breaks_bounds(tmp_path):
     assert np.max(np.abs(tau) / V.tau_max) > 1.0  # velocity jumps exceed the torque bounds
     assert np.hypot(*(Z[-1, :2] - Z[0, :2])) > 1.0  # it went somewhere
     assert out.steps["accepted"].all()
+    # the ratios in metrics.json are what `neuroplan verify` recomputes from trajectory.csv
+    from neuroplan.results import compute_metrics, write_run_folder
+    from neuroplan.verify import verify_run
+    m = compute_metrics(resolved, out.trajectory, out.steps, out.wall_time_s)
+    v = verify_run(write_run_folder(tmp_path / "dsp-run", resolved, out.trajectory, out.steps, out.neurons, m))
+    assert m["max_input_ratio"] > 1.0
+    assert v.max_input_ratio == pytest.approx(m["max_input_ratio"], rel=1e-12)
+    assert v.max_velocity_ratio == pytest.approx(m["max_velocity_ratio"], rel=1e-12)
+    assert v.bounds_status == "reported" and v.dynamics_ok and v.collisions_ok
 
 
 def test_dsp_asv_terrain_d_runs(tmp_path):
