@@ -7,8 +7,8 @@ With rho > 0 and L_rho(x, lam, mu) = f + (||(lam + rho g)^+||^2 - ||lam||^2)/(2 
     eps_d lam' = -lam + (lam + rho g(x))^+                                        (dual layer)
     eps_d mu'  =  rho h(x)
 
-a two-timescale projection network (eps_d = eps / dual_rate) with a state-dependent metric
-D(x). Its equilibria are exactly the KKT points of problem (2): at an equilibrium
+a two-timescale projection network (the dual layer slower, see Integration) with a
+state-dependent metric D(x). Its equilibria are exactly the KKT points of problem (2): at an equilibrium
 lam = (lam + rho g)^+ gives lam >= 0, g <= 0, lam.g = 0; h = 0; and, D being positive
 definite with the structure below, x = P_Omega(x - alpha D^-1 grad L) holds iff x is a
 stationary point of L over the box (Bertsekas, "Projected Newton methods for optimization
@@ -25,16 +25,24 @@ Metric (``neuro.metric``):
   crawls on these problems (SPEC §4.1: Hessian eigenvalues up to 255 against flat
   directions); the Gauss-Newton metric makes the primal layer converge in a few
   neuronal time constants.
+* ``newton``: the exact Hessian of the Lagrangian (CasADi), its eigenvalues clipped from
+  below, plus the Gauss-Newton terms of the penalty; slower per step, rarely better here.
 * ``identity``: the plain model (3), D = I.
 
-Integration: explicit Euler in neuronal time with step control on the merit function
-L_rho(., lam, mu): each step tries dt = eps (the full step) and halves it (down to
-eps/2^10) until L_rho decreases (Armijo, c = 1e-4); the dual layer is advanced by the same
-dt at rate dual_rate. Explicit Euler with dt <= eps keeps x inside Omega at every step,
-since x + (dt/eps)(P(.) - x) is a convex combination of two points of the box.
+Integration: explicit Euler in neuronal time with step eps (one neuronal time unit per
+step) and step control on the merit function L_rho(., lam, mu): the metric is regularised,
+D = H + nu I (Levenberg-Marquardt), and nu grows (x4, up to 10 times) until the step
+x <- P_Omega(x - alpha D^-1 grad L) decreases L_rho (Armijo, c = 1e-4); a model for which
+no trial decreases L_rho stays where it is, so L_rho never increases along the primal
+flow; nu shrinks (/3) after a first-try success. The projection is a clip, so x stays in
+Omega at every step. The dual layer moves on the slow timescale: once a model's primal
+residual falls below omega (1e-2, shrinking x0.2 after every dual move, down to tol) its
+multipliers take one step of rate ``dual_rate`` (1: the method-of-multipliers update).
 
-Stopping rule per model: ||eps x'||_inf <= tol, dual residual ||eps_d lam'||_inf <= tol
-and ||h||_inf <= tol, or the budget of ``max_steps`` Euler steps (neuronal time) runs out.
+Stopping rule per model: ||eps x'||_inf <= tol, dual residual ||(lam + rho g)^+ - lam||_inf
+<= tol and ||h||_inf <= tol, or the budget of ``max_steps`` Euler steps (neuronal time)
+runs out. A model whose derivatives turn non-finite stops and counts as failed.
+
 All M models of a population advance together as one vectorised computation: one CasADi
 ``map`` call evaluates every model's derivatives, numpy does the rest batched along axis 0.
 """
