@@ -57,8 +57,8 @@ class ProblemData:
 
     z0: np.ndarray  # (nx,) current state z(t)
     target: np.ndarray  # (3,) waypoint p_i (x, y) and, for problem (5), psi_d
-    cells_A: np.ndarray  # (C, F, 2) unit facet normals
-    cells_b: np.ndarray  # (C, F)
+    cells_A: list  # per cell, (F_k, 2) unit facet normals (or one (C, F, 2) array)
+    cells_b: list  # per cell, (F_k,) offsets
     n_cells: int
     f_scale: float = 1.0
 

@@ -138,14 +138,10 @@ def success(z: np.ndarray, goal: np.ndarray, V: Vehicle, pc: dict) -> bool:
             and V.at_rest(z, pc["rest_frac"]))
 
 
-def cells_data(cells) -> tuple[np.ndarray, np.ndarray, int]:
-    F = max(c.n_facets for c in cells)
-    A = np.zeros((len(cells), F, 2))
-    b = np.full((len(cells), F), 1e3)
-    for k, c in enumerate(cells):
-        A[k, :c.n_facets] = c.A
-        b[k, :c.n_facets] = c.b
-    return A, b, len(cells)
+def cells_data(cells) -> tuple[list[np.ndarray], list[np.ndarray], int]:
+    """Free-space cells -> (facet normals per cell, offsets per cell, count) for ProblemData;
+    HorizonProblem.pack pads them to its fixed size."""
+    return [c.A for c in cells], [c.b for c in cells], len(cells)
 
 
 def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None) -> RunOutput:

@@ -8,6 +8,7 @@ import pytest
 from neuroplan.config import load_defaults, load_vehicle
 from neuroplan.geometry import Cell, G_numpy
 from neuroplan.problems import HorizonProblem, ProblemData
+from neuroplan.procedure import cells_data
 from neuroplan.vehicles import make_vehicle
 
 D = load_defaults()
@@ -20,13 +21,8 @@ def _cells():
 
 
 def _pack(P, V, cells, target=(2.5, 2.0, 0.5), fs=1.0):
-    F = max(c.n_facets for c in cells)
-    A = np.zeros((len(cells), F, 2))
-    b = np.zeros((len(cells), F))
-    for k, c in enumerate(cells):
-        A[k], b[k] = c.A, c.b
-    z0 = V.rest_state(1.0, 1.0, 0.3)
-    return P.pack(ProblemData(z0, np.array(target), A, b, len(cells), fs))
+    A, b, nc = cells_data(cells)
+    return P.pack(ProblemData(V.rest_state(1.0, 1.0, 0.3), np.array(target), A, b, nc, fs))
 
 
 @pytest.fixture(scope="module", params=[("uwv", "navigate"), ("uwv", "terminal"), ("asv", "navigate"), ("asv", "terminal")])
