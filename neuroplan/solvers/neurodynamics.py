@@ -105,7 +105,7 @@ class NeurodynamicModel:
             grad += ((mu + self.rho * d["h"])[:, None, :] @ d["J_h"])[:, 0]
         return grad, a
 
-    def metric_matrix(self, X, d, grad, a, mu=None):
+    def metric_matrix(self, X, d, grad, a, mu, pvec):
         """Reduced Gauss-Newton metric H (M, n, n) and the eps-active mask (M, n).
 
         H = 2 J_r^T J_r + rho J_gA^T J_gA + rho J_h^T J_h over the constraints that are
@@ -124,7 +124,7 @@ class NeurodynamicModel:
             # exact Hessian of the augmented Lagrangian's smooth part, made positive definite
             # by clipping its eigenvalues from below (relative to the largest)
             v = mu + rho * d["h"] if d["h"].shape[1] else np.zeros((M, 0))
-            H = self.problem.hessian(X, self._pvec, a, v)
+            H = self.problem.hessian(X, pvec, a, v)
             ev, U = np.linalg.eigh(H)
             floor = 1e-3 * np.maximum(np.abs(ev).max(axis=1, keepdims=True), 1e-12)
             ev = np.maximum(np.abs(ev), floor)
@@ -165,7 +165,6 @@ class NeurodynamicModel:
     # ------------------------------------------------------------------ run
     def run(self, X0, pvec, lam0=None, mu0=None, record=False, deadline=None) -> NeuroResult:
         P = self.problem
-        self._pvec = pvec
         X = np.clip(np.array(X0, float), -1.0, 1.0)
         M = X.shape[0]
         lam = np.zeros((M, P.n_g)) if lam0 is None else np.array(lam0, float)
@@ -184,7 +183,7 @@ class NeurodynamicModel:
         for step_no in range(1, self.max_steps + 1):
             steps = step_no
             grad, a = self.grad_L(d, lam, mu)
-            H, act = self.metric_matrix(X, d, grad, a, mu)
+            H, act = self.metric_matrix(X, d, grad, a, mu, pvec)
             step = self.direction(H, act, grad, nu)
             target = np.clip(X - step, -1.0, 1.0)
             res = np.abs(target - X).max(axis=1)
