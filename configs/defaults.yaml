@@ -27,7 +27,10 @@ neuro:
   alpha: 1.0                   # gain alpha of model (3)
   regularisation: 1.0e-6       # added to the metric's diagonal (relative)
   dual_rate: 1.0               # dual layer rate eps / eps_dual once the primal layer settles
-  max_steps: 60                # neuronal-time budget per run to equilibrium, in Euler steps
+  max_steps: 15                # neuronal-time budget per run to equilibrium, in Euler steps
+  qp_iters: 3                  # semismooth-Newton passes of the metric projection per step
+  max_halvings: 10             # step control: Euler step halvings before a model stays put
+  nu_up: 4.0                   # Levenberg-Marquardt growth after a shortened step
   tol: 1.0e-6                  # stop when ||x_dot||_inf (scaled) falls below this
   record: true                 # record transient neuronal states of chosen solves
 cno:

@@ -199,7 +199,7 @@ class HorizonProblem:
         self._maps: dict = {}
         if self.jit:
             # the Hessian (metric 'newton' only) stays interpreted: it is large to compile
-            self.f_fgh, self.f_derivs = compiled(self.f_fgh), compiled(self.f_derivs)
+            self.f_fgh, self.f_derivs = compiled(self.f_fgh, FAST_FLAGS), compiled(self.f_derivs, FAST_FLAGS)
 
     def _G(self, px, py, A, b, n_c):
         """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1)."""
@@ -291,6 +291,27 @@ def _smax(a: list, beta: float):
     return mx + ca.log(ca.sum1(ca.exp(beta * (v - mx)))) / beta
 
 
+#: gcc flags of the hot functions (derivatives and merit trials): -O3 with the host's
+#: instruction set is about 2x faster than -O1 here (0.32 against 0.74 ms for derivs of 10
+#: UWV candidates) at about 40 s of one-off compile time; the cache key includes the CPU
+FAST_FLAGS = ("-O3", "-march=native")
+
+
+def _cpu_id() -> str:
+    """Identity of the host CPU (for code compiled with -march=native)."""
+    import platform
+    ident = platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("model name", "flags")):
+                ident += line
+                if line.startswith("flags"):
+                    break
+    except OSError:
+        pass
+    return ident
+
+
 def cache_dir() -> Path:
     """Where compiled problem functions are kept (NEUROPLAN_CACHE or ~/.cache/neuroplan)."""
     return Path(os.environ.get("NEUROPLAN_CACHE", Path.home() / ".cache" / "neuroplan"))
@@ -310,7 +331,8 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
         cg.add(fn)
         cg.generate(tmp + os.sep)
         src = Path(tmp, f"{name}.c").read_bytes()
-        key = hashlib.sha256(src + " ".join(flags).encode() + ca.__version__.encode()).hexdigest()[:16]
+        tag = " ".join(flags) + ca.__version__ + (_cpu_id() if any("native" in f for f in flags) else "")
+        key = hashlib.sha256(src + tag.encode()).hexdigest()[:16]
         d = cache_dir()
         so = d / f"{name}-{key}.so"
         if not so.exists():

@@ -85,11 +85,13 @@ class NeurodynamicModel:
         self.dual_rate = float(cfg["dual_rate"])
         self.max_steps = int(cfg["max_steps"])
         self.tol = float(cfg["tol"])
-        self.max_halvings = 10
+        self.max_halvings = int(cfg.get("max_halvings", 10))
+        self.nu_up = float(cfg.get("nu_up", 4.0))
         self.lm0 = 1e-2
         self.near = float(cfg.get("near", 0.0))
         self.omega0 = 1e-2
         self.omega_shrink = 0.2
+        self.qp_iters = int(cfg.get("qp_iters", 10))
 
     # ------------------------------------------------------------------ pieces
     def merit(self, f, g, h, lam, mu):
@@ -105,66 +107,118 @@ class NeurodynamicModel:
             grad += ((mu + self.rho * d["h"])[:, None, :] @ d["J_h"])[:, 0]
         return grad, a
 
-    def metric_matrix(self, X, d, grad, a, mu, pvec):
-        """Reduced Gauss-Newton metric H (M, n, n) and the eps-active mask (M, n).
+    def base_metric(self, X, d, a, mu, pvec):
+        """The objective's part of the metric, H_f (M, n, n), or None for the identity metric.
 
-        H = 2 J_r^T J_r + rho J_gA^T J_gA + rho J_h^T J_h over the constraints that are
-        active or within ``near`` of their bound; rows and columns of inputs on a bound with
-        the gradient pushing outward are decoupled (Bertsekas' reduced metric), so the
-        projection in the metric is the plain clip.
+        gauss_newton: H_f = 2 J_r^T J_r; newton: the exact Hessian of the Lagrangian's smooth
+        part with its eigenvalues clipped from below (relative to the largest).
         """
-        rho = self.rho
-        M, n = X.shape
-        delta = 1e-3
-        active = ((X <= -1 + delta) & (grad > 0)) | ((X >= 1 - delta) & (grad < 0))
         if self.metric == "identity":
-            return None, active
-        Jr, Jg = d["J_r"], d["J_g"]
+            return None
         if self.metric == "newton":
-            # exact Hessian of the augmented Lagrangian's smooth part, made positive definite
-            # by clipping its eigenvalues from below (relative to the largest)
-            v = mu + rho * d["h"] if d["h"].shape[1] else np.zeros((M, 0))
-            H = self.problem.hessian(X, pvec, a, v)
-            ev, U = np.linalg.eigh(H)
+            M = X.shape[0]
+            v = mu + self.rho * d["h"] if d["h"].shape[1] else np.zeros((M, 0))
+            H0 = self.problem.hessian(X, pvec, a, v)
+            ev, U = np.linalg.eigh(H0)
             floor = 1e-3 * np.maximum(np.abs(ev).max(axis=1, keepdims=True), 1e-12)
             ev = np.maximum(np.abs(ev), floor)
-            H = np.einsum("mij,mj,mkj->mik", U, ev, U)
-        else:
-            Jr_t = Jr.transpose(0, 2, 1)
-            H = 2.0 * (Jr_t @ Jr)
-        near = (a > 0) | (d["g"] > -self.near)
-        Jga = Jg * near[:, :, None]
-        H = H + rho * (Jga.transpose(0, 2, 1) @ Jga)
-        if d["h"].shape[1]:
-            H += rho * (d["J_h"].transpose(0, 2, 1) @ d["J_h"])
-        keep = ~active
-        H *= keep[:, :, None] & keep[:, None, :]
-        return H, active
+            return np.einsum("mij,mj,mkj->mik", U, ev, U)
+        Jr = d["J_r"]
+        return 2.0 * (Jr.transpose(0, 2, 1) @ Jr)
 
-    def direction(self, H, active, grad, nu):
-        """D^-1 grad L with D = H + nu I (Levenberg-Marquardt regularisation), batched."""
-        if H is None:
-            return grad
-        n = grad.shape[1]
-        D = H.copy()
+    def step(self, X, d, lam, mu, nu, pvec, sets=None):
+        """The full step s = y - x of the primal layer (M, n) and the gradient of L_rho.
+
+        identity metric: y = P_Omega(x - alpha grad L), the plain model (3).
+
+        gauss_newton / newton: the penalty terms of L_rho are stiff (rho J_g^T J_g against
+        the objective's curvature), so they are integrated linearly implicitly: y minimises
+        over the box Omega the convex model
+
+            m(y) = alpha [grad f + J_h^T (mu + rho h)].(y - x) + |y - x|^2_{H_f + nu' I} / 2
+                   + (1 / 2 rho) ||(lam + rho (g + J_g (y - x)))^+||^2 + (rho/2) |J_h (y - x)|^2
+
+        i.e. y = P_Omega^D(x - D^-1 alpha grad L) in the metric D = H_f + rho J_gA^T J_gA
+        + rho J_h^T J_h + nu' I, the projection taken in that metric, with the penalty's
+        active set A evaluated at y instead of x. m is convex with gradient alpha grad L at
+        y = x, so y = x exactly at the KKT points, and any y with m(y) < m(x) is a descent
+        direction of L_rho. nu' = (nu + regularisation) times the largest diagonal entry of
+        the metric (Levenberg-Marquardt). Solved per model by a semismooth Newton
+        (primal-dual active-set) iteration on the penalty set A and the bounds together,
+        vectorised over the population (Hintermueller, Ito, Kunisch, SIAM J. Optim. 13(3),
+        2003), for at most ``qp_iters`` passes; a model whose sets have not settled keeps its
+        last iterate clipped into the box if it lowers m, else the diagonally scaled
+        projected gradient step.
+        """
+        rho, al = self.rho, self.alpha
+        P = self.problem
+        grad, a = self.grad_L(d, lam, mu)
+        lo, hi = -1.0 - X, 1.0 - X
+        Hf = self.base_metric(X, d, a, mu, pvec)
+        if Hf is None:
+            return np.clip(-al * grad, lo, hi), grad, None
+        M, n = X.shape
         idx = np.arange(n)
-        diag = np.einsum("mnn->mn", H)
-        scale = np.maximum(diag.max(axis=1), 1e-12)[:, None]
-        D[:, idx, idx] = np.where(active, scale, diag) + nu[:, None] * scale
-        try:
-            return np.linalg.solve(D, grad[..., None])[..., 0]
-        except np.linalg.LinAlgError:  # a singular or non-finite metric: pseudo-inverse
-            with np.errstate(all="ignore"):
-                D = np.where(np.isfinite(D), D, 0.0)
-                return (np.linalg.pinv(D) @ grad[..., None])[..., 0]
-
-    def residual(self, X, step):
-        """||-x + P_Omega(x - alpha D^-1 grad L)||_inf = ||eps x'||_inf."""
-        return np.abs(np.clip(X - self.alpha * step, -1.0, 1.0) - X).max(axis=1)
+        Jg, g = d["J_g"], d["g"]
+        B = Hf
+        c = d["grad_f"].copy()
+        if P.n_h:
+            Jh = d["J_h"]
+            B = B + rho * (Jh.transpose(0, 2, 1) @ Jh)
+            c += ((mu + rho * d["h"])[:, None, :] @ Jh)[:, 0]
+        c *= al
+        A0 = a > 0
+        diag0 = np.einsum("mii->mi", B) + rho * np.einsum("mgn,mgn,mg->mn", Jg, Jg, A0)
+        scale = np.maximum(diag0.max(axis=1), 1e-12)
+        B = B.copy()
+        B[:, idx, idx] += ((nu + self.reg) * scale)[:, None]
+        B[~np.isfinite(B)] = 0.0
+        shift = lam / rho + g  # (lam + rho (g + J_g s))^+ / rho = (shift + J_g s)^+
+        ng = g.shape[1]
+        if sets is None:  # the sets at s = 0: explicit penalty set, bounds pushed outward
+            sets = np.concatenate([A0, (X >= 1.0) & (c < 0), (X <= -1.0) & (c > 0)], axis=1)
+        s = np.zeros((M, n))
+        for _ in range(self.qp_iters):
+            A, up, dn = sets[:, :ng], sets[:, ng:ng + n], sets[:, ng + n:]
+            JgA = Jg * A[:, :, None]
+            D = B + rho * (JgA.transpose(0, 2, 1) @ JgA)
+            lin = c + al * rho * np.einsum("mgn,mg->mn", JgA, np.where(A, shift, 0.0))
+            act = up | dn
+            free = ~act
+            sb = np.where(up, hi, np.where(dn, lo, 0.0))
+            Dm = D * (free[:, :, None] & free[:, None, :])
+            Dm[:, idx, idx] += act
+            rhs = np.where(free, -lin - np.einsum("mij,mj->mi", D, sb), sb)
+            try:
+                s = np.linalg.solve(Dm, rhs[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                with np.errstate(all="ignore"):
+                    s = (np.linalg.pinv(np.where(np.isfinite(Dm), Dm, 0.0)) @ rhs[..., None])[..., 0]
+            s = np.where(np.isfinite(s), s, 0.0)
+            # the sets this iterate implies (semismooth Newton / primal-dual active sets)
+            dg = np.einsum("mii->mi", D)
+            mub = np.where(act, -(np.einsum("mij,mj->mi", D, s) + lin), 0.0)
+            nup = mub + dg * (s - hi) > 0
+            ndn = (mub + dg * (s - lo) < 0) & ~nup
+            new = np.concatenate([shift + np.einsum("mgn,mn->mg", Jg, s) > 0, nup, ndn], axis=1)
+            if (new == sets).all():
+                break
+            sets = new
+        s = np.clip(s, lo, hi)
+        # the model m(x + s) - m(x) must be negative (then s is a descent direction of L_rho)
+        pen = lambda t: (np.maximum(t, 0.0) ** 2).sum(axis=1)  # noqa: E731
+        dm = (np.einsum("mi,mi->m", c, s) + 0.5 * np.einsum("mi,mij,mj->m", s, B, s)
+              + al * 0.5 * rho * (pen(shift + np.einsum("mgn,mn->mg", Jg, s)) - pen(shift)))
+        bad = ~(dm < 0)
+        if bad.any():
+            dgB = np.einsum("mii->mi", B)[bad]
+            s[bad] = np.clip(-al * grad[bad] / np.maximum(dgB, 1e-300), lo[bad], hi[bad])
+        return s, grad, sets
 
     # ------------------------------------------------------------------ run
     def run(self, X0, pvec, lam0=None, mu0=None, record=False, deadline=None) -> NeuroResult:
         P = self.problem
+        rho = self.rho
         X = np.clip(np.array(X0, float), -1.0, 1.0)
         M = X.shape[0]
         lam = np.zeros((M, P.n_g)) if lam0 is None else np.array(lam0, float)
@@ -172,81 +226,87 @@ class NeurodynamicModel:
         active = np.ones(M, bool)
         t_neuro = np.zeros(M)
         res = np.full(M, np.inf)
-        evals = 0
         trace = {"t": [], "x": [], "lam": [], "mu": []} if record else None
         d = P.derivs(X, pvec)
-        evals += M
+        evals = M
         steps = 0
         nu = np.full(M, self.lm0)
         omega = np.full(M, self.omega0)
         diverged = np.zeros(M, bool)
+        sets, have_sets = None, np.zeros(M, bool)  # penalty and bound sets of the last step
         for step_no in range(1, self.max_steps + 1):
             steps = step_no
-            grad, a = self.grad_L(d, lam, mu)
-            H, act = self.metric_matrix(X, d, grad, a, mu, pvec)
-            step = self.direction(H, act, grad, nu)
-            target = np.clip(X - step, -1.0, 1.0)
-            res = np.abs(target - X).max(axis=1)
-            dual_res = (np.abs(np.maximum(lam + self.rho * d["g"], 0.0) - lam).max(axis=1) if P.n_g
-                        else np.zeros(M))
-            h_res = np.abs(d["h"]).max(axis=1) if P.n_h else np.zeros(M)
-            done = (res <= self.tol) & (dual_res <= self.tol) & (h_res <= self.tol)
-            active &= ~done
+            idx = np.flatnonzero(active)
+            dsub = {k: v[idx] for k, v in d.items()}
+            s, grad, st = self.step(X[idx], dsub, lam[idx], mu[idx], nu[idx], pvec,
+                                    None if sets is None or not have_sets[idx].all() else sets[idx])
+            if st is not None:
+                if sets is None:
+                    sets = np.zeros((M, st.shape[1]), bool)
+                sets[idx] = st
+                have_sets[idx] = True
+            a = np.maximum(lam[idx] + rho * dsub["g"], 0.0)
+            res[idx] = np.abs(s).max(axis=1)
+            dual_res = (np.abs(a - lam[idx]).max(axis=1) if P.n_g else np.zeros(idx.size))
+            h_res = np.abs(d["h"][idx]).max(axis=1) if P.n_h else np.zeros(idx.size)
+            # the natural residual ||x - P_Omega(x - grad L)||_inf as well: metric-independent
+            nat = np.abs(np.clip(X[idx] - grad, -1.0, 1.0) - X[idx]).max(axis=1)
+            done = (res[idx] <= self.tol) & (nat <= self.tol) & (dual_res <= self.tol) & (h_res <= self.tol)
             if record:
                 trace["t"].append(t_neuro.copy())
                 trace["x"].append(X.copy())
                 trace["lam"].append(lam.copy())
                 trace["mu"].append(mu.copy())
-            if not active.any() or (deadline is not None and time.perf_counter() > deadline):
+            active[idx[done]] = False
+            keep = ~done
+            idx, grad, s = idx[keep], grad[keep], s[keep]
+            if not idx.size or (deadline is not None and time.perf_counter() > deadline):
                 break
-            idx = np.flatnonzero(active)
-            # step control on the merit function L_rho(., lam, mu), multipliers fixed: the
-            # metric's regularisation nu grows until the step decreases L_rho (Armijo)
+            # step control on the merit L_rho(., lam, mu), multipliers fixed: the Euler step
+            # dt (in units of eps) halves until the step decreases L_rho (Armijo, c = 1e-4)
             L0 = self.merit(d["f"][idx], d["g"][idx], d["h"][idx], lam[idx], mu[idx])
+            plain = self.metric == "identity"
+            dt = np.ones(idx.size)
             pending = np.ones(idx.size, bool)
-            first = np.ones(idx.size, bool)
+            moved = np.zeros(idx.size, bool)
+            gn = d["g"][idx].copy()
+            hn = d["h"][idx].copy()
             Xn = X[idx].copy()
-            gn = np.empty((idx.size, P.n_g))
-            hn = np.empty((idx.size, P.n_h))
-            st = step[idx]
-            for trial_no in range(self.max_halvings + 1):
+            for _ in range(self.max_halvings + 1):
                 j = np.flatnonzero(pending)
-                if trial_no:
-                    st_j = self.direction(None if H is None else H[idx[j]], act[idx[j]], grad[idx[j]], nu[idx[j]])
-                    if H is None:
-                        st_j = st_j * 0.5**trial_no
-                else:
-                    st_j = st[j]
-                trial = np.clip(X[idx[j]] - self.alpha * st_j, -1.0, 1.0)
+                if plain:  # projected arc: the shortened gradient step, then the clip
+                    trial = np.clip(X[idx[j]] - (self.alpha * dt[j])[:, None] * grad[j], -1.0, 1.0)
+                else:  # the segment towards the metric projection
+                    trial = X[idx[j]] + dt[j, None] * s[j]
                 ft, gt, ht = P.fgh(trial, pvec)
                 Lt = self.merit(ft, gt, ht, lam[idx[j]], mu[idx[j]])
-                decrease = np.einsum("mn,mn->m", grad[idx[j]], trial - X[idx[j]])
-                ok = Lt <= L0[j] + 1e-4 * decrease
+                dec = np.einsum("mn,mn->m", grad[j], trial - X[idx[j]])
+                # Armijo, with rounding-level changes of L_rho counted as no change
+                ok = Lt <= L0[j] + 1e-4 * dec + 4e-16 * (1.0 + np.abs(L0[j]))
                 jj = j[ok]
                 Xn[jj], gn[jj], hn[jj] = trial[ok], gt[ok], ht[ok]
+                moved[jj] = True
                 pending[jj] = False
-                if trial_no == self.max_halvings:
-                    # no acceptable step: the model stays where it is (L_rho never increases)
-                    jn = j[~ok]
-                    _, gn[jn], hn[jn] = d["f"][idx[jn]], d["g"][idx[jn]], d["h"][idx[jn]]
-                    pending[jn] = False
-                first[j[~ok]] = False
                 if not pending.any():
                     break
-                nu[idx[j[~ok]]] = np.minimum(nu[idx[j[~ok]]] * 4.0, 1e12)
-            nu[idx[first]] = np.maximum(nu[idx[first]] / 3.0, 1e-9)
-            dt = np.full(idx.size, self.eps)
-            X[idx] = Xn
-            t_neuro[idx] += dt
+                dt[j[~ok]] *= 0.5
+            # no acceptable step: the model stays where it is (L_rho never increases)
+            dt[~moved] = 0.0
+
+            full = dt == 1.0
+            nu[idx[full]] = np.maximum(nu[idx[full]] / 3.0, 1e-9)
+            nu[idx[~full]] = np.minimum(nu[idx[~full]] * self.nu_up, 1e12)
+            X[idx] = np.clip(Xn, -1.0, 1.0)
+            t_neuro[idx] += dt * self.eps
             # dual layer on the slow timescale: it moves once the primal layer has (nearly)
             # settled, ||eps x'|| <= omega, omega shrinking after each dual move
             ready = res[idx] <= omega[idx]
             if ready.any():
                 r_ = idx[ready]
                 kd = self.dual_rate
-                lam[r_] += kd * (np.maximum(lam[r_] + self.rho * gn[ready], 0.0) - lam[r_])
+                lam[r_] += kd * (np.maximum(lam[r_] + rho * gn[ready], 0.0) - lam[r_])
                 if P.n_h:
-                    mu[r_] += kd * self.rho * hn[ready]
+                    mu[r_] += kd * rho * hn[ready]
                 omega[r_] = np.maximum(omega[r_] * self.omega_shrink, self.tol)
             d_new = P.derivs(X[idx], pvec)
             evals += idx.size
