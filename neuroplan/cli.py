@@ -92,6 +92,24 @@ def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or expe
     raise typer.Exit(code)
 
 
+@app.command()
+def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and a reduced scaling study (smoke test)"),
+          out: Optional[Path] = typer.Option(None, "--out", help="output folder (default results/bench, "
+                                             "results/bench-quick with --quick)"),
+          rebuild_bank: bool = typer.Option(False, "--rebuild-bank", help="re-record the bank of horizon problems"),
+          no_scaling: bool = typer.Option(False, "--no-scaling", help="skip the K / M scaling study and end-to-end runs")) -> None:
+    """Benchmark CNO against IPOPT (warm, 10 random starts) and SLSQP on recorded horizon problems."""
+    from .bench import bench_command
+    from .config import PROJECT_ROOT
+    if out is None:
+        out = PROJECT_ROOT / "results" / ("bench-quick" if quick else "bench")
+    try:
+        code = bench_command(out, quick=quick, rebuild_bank=rebuild_bank, scaling=not no_scaling)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
 def main() -> None:
     try:
         app()
