@@ -171,7 +171,7 @@ def load_bank(path: Path) -> Bank:
         meta = json.loads(str(z["meta"]))
         probs = [BankProblem(**m, pvec=z[f"pvec_{i}"], warm=z[f"warm_{i}"]) for i, m in enumerate(meta["problems"])]
     except (OSError, KeyError, ValueError, TypeError) as exc:
-        raise ConfigError(f"{path}: bank: unreadable ({exc}); rebuild it with --rebuild-bank") from None
+        raise ConfigError(path, "bank", f"unreadable ({type(exc).__name__}: {exc}); rebuild it with --rebuild-bank") from None
     return Bank(meta["runs"], probs)
 
 
@@ -375,8 +375,8 @@ def plot_bench(df: pd.DataFrame, path: Path) -> None:
     import matplotlib.pyplot as plt
     vehicles = list(dict.fromkeys(df["vehicle"]))
     fig, axes = plt.subplots(1, len(vehicles), figsize=(6 * len(vehicles), 4.5), squeeze=False)
-    colours = dict(zip(SOLVERS, ["tab:red", "tab:blue", "tab:green", "tab:orange"]))
-    for ax, veh in zip(axes[0], vehicles):
+    colours = dict(zip(SOLVERS, ["tab:red", "tab:blue", "tab:green", "tab:orange"], strict=True))
+    for ax, veh in zip(axes[0], vehicles, strict=True):
         g = df[df.vehicle == veh]
         for s in SOLVERS:
             gs = g[g.solver == s]
@@ -441,7 +441,7 @@ def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), l
             feas_tol = float(res["cno"]["feas_tol"])
             J = {k: judge(P, v[0], bp.pvec, feas_tol) for k, v in results.items()}
             best = min([float(j[0][0]) for j in J.values() if j[1][0]], default=float("nan"))
-            for (s, M), (x, dt) in results.items():
+            for (s, M), (_x, dt) in results.items():
                 if s != "cno":
                     continue
                 Jv, ok = J[(s, M)]

@@ -295,6 +295,10 @@ def _smax(a: list, beta: float):
 #: instruction set is about 2x faster than -O1 here (0.32 against 0.74 ms for derivs of 10
 #: UWV candidates) at about 40 s of one-off compile time; the cache key includes the CPU
 FAST_FLAGS = ("-O3", "-march=native")
+#: above this much generated C (long horizons: K = 40 gives 15 MB), -O3 costs minutes and
+#: gigabytes of compiler memory, so such functions are compiled with these flags instead
+LARGE_SOURCE_BYTES = 8_000_000
+LARGE_FLAGS = ("-O1", "-march=native")
 
 
 def _cpu_id() -> str:
@@ -321,9 +325,10 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     """The same function compiled to C by CasADi's code generator and gcc, cached on disk.
 
     The shared library is keyed by a hash of the generated source, so a change of model,
-    weights or CasADi version compiles anew; compilation happens once per machine (about
-    10-20 s per function) and is written atomically, so parallel workers may race safely.
-    Falls back to the interpreted function if compilation fails.
+    weights, flags, CasADi version (or, with -march=native, CPU) compiles anew; compilation
+    happens once per machine (with FAST_FLAGS about 40 s for the derivatives of a K = 20
+    problem, a few seconds for fgh) and is written atomically, so parallel workers may race
+    safely. Falls back to the interpreted function if compilation fails.
     """
     name = fn.name()
     with tempfile.TemporaryDirectory() as tmp:
@@ -331,6 +336,8 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
         cg.add(fn)
         cg.generate(tmp + os.sep)
         src = Path(tmp, f"{name}.c").read_bytes()
+        if flags == FAST_FLAGS and len(src) > LARGE_SOURCE_BYTES:
+            flags = LARGE_FLAGS
         tag = " ".join(flags) + ca.__version__ + (_cpu_id() if any("native" in f for f in flags) else "")
         key = hashlib.sha256(src + tag.encode()).hexdigest()[:16]
         d = cache_dir()

@@ -177,18 +177,30 @@ class NeurodynamicModel:
         ng = g.shape[1]
         if sets is None:  # the sets at s = 0: explicit penalty set, bounds pushed outward
             sets = np.concatenate([A0, (X >= 1.0) & (c < 0), (X <= -1.0) & (c > 0)], axis=1)
-        s = np.zeros((M, n))
+        pen = lambda t: (np.maximum(t, 0.0) ** 2).sum(axis=1)  # noqa: E731
+        pen0 = pen(shift)
+
+        def mv(Mx, v):  # batched matrix-vector product
+            return (Mx @ v[..., None])[..., 0]
+
+        best = np.zeros((M, n))
+        best_dm = np.zeros(M)  # s = 0: no change
+        best_sets = sets.copy()
+        todo = np.arange(M)  # models whose sets have not settled yet
         for _ in range(self.qp_iters):
-            A, up, dn = sets[:, :ng], sets[:, ng:ng + n], sets[:, ng + n:]
-            JgA = Jg * A[:, :, None]
-            D = B + rho * (JgA.transpose(0, 2, 1) @ JgA)
-            lin = c + al * rho * np.einsum("mgn,mg->mn", JgA, np.where(A, shift, 0.0))
+            St = sets[todo]
+            A, up, dn = St[:, :ng], St[:, ng:ng + n], St[:, ng + n:]
+            Jt, sh = Jg[todo], shift[todo]
+            JA = Jt * A[:, :, None]
+            D = B[todo] + rho * (JA.transpose(0, 2, 1) @ JA)
+            lin = c[todo] + al * rho * (JA.transpose(0, 2, 1) @ np.where(A, sh, 0.0)[..., None])[..., 0]
             act = up | dn
             free = ~act
-            sb = np.where(up, hi, np.where(dn, lo, 0.0))
+            lo_t, hi_t = lo[todo], hi[todo]
+            sb = np.where(up, hi_t, np.where(dn, lo_t, 0.0))
             Dm = D * (free[:, :, None] & free[:, None, :])
             Dm[:, idx, idx] += act
-            rhs = np.where(free, -lin - np.einsum("mij,mj->mi", D, sb), sb)
+            rhs = np.where(free, -lin - mv(D, sb), sb)
             try:
                 s = np.linalg.solve(Dm, rhs[..., None])[..., 0]
             except np.linalg.LinAlgError:
@@ -197,22 +209,32 @@ class NeurodynamicModel:
             s = np.where(np.isfinite(s), s, 0.0)
             # the sets this iterate implies (semismooth Newton / primal-dual active sets)
             dg = np.einsum("mii->mi", D)
-            mub = np.where(act, -(np.einsum("mij,mj->mi", D, s) + lin), 0.0)
-            nup = mub + dg * (s - hi) > 0
-            ndn = (mub + dg * (s - lo) < 0) & ~nup
-            new = np.concatenate([shift + np.einsum("mgn,mn->mg", Jg, s) > 0, nup, ndn], axis=1)
-            if (new == sets).all():
+            mub = np.where(act, -(mv(D, s) + lin), 0.0)
+            nup = mub + dg * (s - hi_t) > 0
+            ndn = (mub + dg * (s - lo_t) < 0) & ~nup
+            Js = mv(Jt, s)
+            new = np.concatenate([sh + Js > 0, nup, ndn], axis=1)
+            # safeguard: every pass's iterate, clipped into the box, is a candidate; the one
+            # that lowers the model m most is the step
+            sc = np.clip(s, lo_t, hi_t)
+            Jsc = mv(Jt, sc) if (sc != s).any() else Js
+            dmc = (np.einsum("mi,mi->m", c[todo], sc) + 0.5 * np.einsum("mi,mi->m", sc, mv(B[todo], sc))
+                   + al * 0.5 * rho * (pen(sh + Jsc) - pen0[todo]))
+            imp = dmc < best_dm[todo]
+            ti = todo[imp]
+            best[ti], best_dm[ti], best_sets[ti] = sc[imp], dmc[imp], new[imp]
+            settled = (new == St).all(axis=1)
+            sets[todo] = new
+            todo = todo[~settled]
+            if not todo.size:
                 break
-            sets = new
-        s = np.clip(s, lo, hi)
-        # the model m(x + s) - m(x) must be negative (then s is a descent direction of L_rho)
-        pen = lambda t: (np.maximum(t, 0.0) ** 2).sum(axis=1)  # noqa: E731
-        dm = (np.einsum("mi,mi->m", c, s) + 0.5 * np.einsum("mi,mij,mj->m", s, B, s)
-              + al * 0.5 * rho * (pen(shift + np.einsum("mgn,mn->mg", Jg, s)) - pen(shift)))
-        bad = ~(dm < 0)
+        s = best
+        bad = ~(best_dm < 0)  # no pass lowered the model: the scaled projected gradient step
         if bad.any():
             dgB = np.einsum("mii->mi", B)[bad]
             s[bad] = np.clip(-al * grad[bad] / np.maximum(dgB, 1e-300), lo[bad], hi[bad])
+            best_sets[bad] = sets[bad]
+        sets = best_sets
         return s, grad, sets
 
     # ------------------------------------------------------------------ run
@@ -295,7 +317,9 @@ class NeurodynamicModel:
 
             full = dt == 1.0
             nu[idx[full]] = np.maximum(nu[idx[full]] / 3.0, 1e-9)
-            nu[idx[~full]] = np.minimum(nu[idx[~full]] * self.nu_up, 1e12)
+            # a shortened step: the metric's regularisation grows by nu_up per halving
+            halvings = np.where(dt > 0, -np.log2(np.maximum(dt, 1e-300)), self.max_halvings + 1.0)
+            nu[idx[~full]] = np.minimum(np.maximum(nu[idx[~full]], 1e-6) * self.nu_up ** halvings[~full], 1e12)
             X[idx] = np.clip(Xn, -1.0, 1.0)
             t_neuro[idx] += dt * self.eps
             # dual layer on the slow timescale: it moves once the primal layer has (nearly)
