@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test lint reproduce reproduce-ci terrains clean
+.PHONY: setup test lint reproduce reproduce-ci terrains bench bench-quick clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -44,6 +44,17 @@ reproduce-ci: $(STAMP)
 	$(BIN)/neuroplan verify results/paper-ci/*-ndp-*
 	$(BIN)/neuroplan plot results/paper-ci
 	@echo "figures: results/paper-ci/figures/"
+
+# Performance (issue #7): CNO against warm-started IPOPT, 10-start IPOPT and SLSQP on the
+# bank of 80 recorded horizon problems (results/bench/bank.npz, recorded on first use),
+# scaling in K and M, end-to-end NDP runs; writes results/bench/ (about 10 min on 2 cores,
+# more on a first run while the long-horizon functions compile). Run it on an idle machine.
+bench: $(STAMP)
+	$(BIN)/neuroplan bench
+
+# A smoke test of the same pipeline on 8 problems (results/bench-quick/, not committed).
+bench-quick: $(STAMP)
+	$(BIN)/neuroplan bench --quick
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -28,7 +28,7 @@ neuro:
   regularisation: 1.0e-6       # added to the metric's diagonal (relative)
   dual_rate: 1.0               # dual layer rate eps / eps_dual once the primal layer settles
   max_steps: 15                # neuronal-time budget per run to equilibrium, in Euler steps
-  qp_iters: 3                  # semismooth-Newton passes of the metric projection per step
+  qp_iters: 5                  # semismooth-Newton passes of the metric projection per step
   max_halvings: 10             # step control: Euler step halvings before a model stays put
   nu_up: 4.0                   # Levenberg-Marquardt growth after a shortened step
   tol: 1.0e-6                  # stop when ||x_dot||_inf (scaled) falls below this

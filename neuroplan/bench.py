@@ -282,13 +282,27 @@ def _rng(i: int, solver: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([2022, i, SOLVERS.index(solver) if solver in SOLVERS else 99]))
 
 
-def run_bank(bank: Bank, solvers=SOLVERS, log=print) -> pd.DataFrame:
+def apply_settings(resolved: dict, settings: dict) -> dict:
+    """A copy of ``resolved`` with dotted ``section.key`` settings applied (values type-checked
+    against the defaults); ConfigError names a bad key or value."""
+    from .config import check_against_default
+    out = copy.deepcopy(resolved)
+    for dotted, value in settings.items():
+        parts = dotted.split(".")
+        if len(parts) != 2 or parts[0] not in out or not isinstance(out[parts[0]], dict) or parts[1] not in out[parts[0]]:
+            raise ConfigError("--set", dotted, "unknown setting (use section.key, e.g. neuro.max_steps)")
+        out[parts[0]][parts[1]] = check_against_default(value, out[parts[0]][parts[1]], "--set", dotted)
+    return out
+
+
+def run_bank(bank: Bank, solvers=SOLVERS, log=print, settings: dict | None = None) -> pd.DataFrame:
     from .vehicles import make_vehicle
     store = _Problems()
     rows = []
     warmed: set = set()
+    runs = [apply_settings(r, settings or {}) for r in bank.runs]
     for i, bp in enumerate(bank.problems):
-        resolved = bank.runs[bp.run]
+        resolved = runs[bp.run]
         nx = make_vehicle(vehicle_from_resolved(resolved)).nx
         P, res, cache = store.get(resolved, bp.kind, _n_facets(nx, bp.pvec))
         feas_tol = float(res["cno"]["feas_tol"])
@@ -315,6 +329,18 @@ def run_bank(bank: Bank, solvers=SOLVERS, log=print) -> pd.DataFrame:
         if log is not None and (i + 1) % 10 == 0:
             log(f"bench: {i + 1}/{len(bank.problems)} problems")
     return add_gaps(pd.DataFrame(rows, columns=BENCH_COLUMNS[:-1]))
+
+
+def parse_settings(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings (VALUE as YAML) -> dict; ConfigError on a malformed item."""
+    from .config import parse_yaml_text
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise ConfigError("--set", it, "expected KEY=VALUE, e.g. neuro.max_steps=8")
+        k, v = it.split("=", 1)
+        out[k.strip()] = parse_yaml_text(v, "--set")
+    return out
 
 
 def add_gaps(df: pd.DataFrame) -> pd.DataFrame:
@@ -538,24 +564,33 @@ def _fmt_table(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, scaling: bool = True) -> int:
+def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, scaling: bool = True,
+                  solvers: list[str] | None = None, settings: list[str] | None = None) -> int:
     out = Path(out)
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    solvers = tuple(solvers) if solvers else SOLVERS
+    for sname in solvers:
+        if sname not in SOLVERS:
+            raise ConfigError("--solver", sname, f"unknown solver (one of {', '.join(SOLVERS)})")
+    settings_d = parse_settings(settings or [])
+    from .config import load_defaults
+    probe = {k: v for k, v in load_defaults().items() if isinstance(v, dict)}
+    apply_settings(probe, settings_d)  # bad keys or values: exit 2 before anything runs
     bank_path = out / "bank.npz"
     full_bank = PROJECT_ROOT / "results" / "bench" / "bank.npz"
-    if quick:
-        src = bank_path if bank_path.exists() else full_bank
-        bank = build_bank(QUICK_RUNS, log) if rebuild_bank or not src.exists() else _quick_subset(load_bank(src))
-    elif rebuild_bank or not bank_path.exists():
-        bank = build_bank(BANK_RUNS, log)
+    src = bank_path if bank_path.exists() else full_bank if full_bank.exists() else None
+    if rebuild_bank or src is None:
+        bank = build_bank(QUICK_RUNS if quick else BANK_RUNS, log)
     else:
-        bank = load_bank(bank_path)
+        bank = load_bank(src)
+        if quick:
+            bank = _quick_subset(bank)
     out.mkdir(parents=True, exist_ok=True)
     save_bank(bank, bank_path)
     pd.DataFrame([{k: getattr(p, k) for k in ("problem", "vehicle", "terrain", "start", "step", "kind", "tag")}
                   for p in bank.problems]).to_csv(out / "bank.csv", index=False)
     t0 = time.perf_counter()
-    df = run_bank(bank, log=log)
+    df = run_bank(bank, solvers=solvers, log=log, settings=settings_d)
     log(f"bench: {len(bank.problems)} problems x {len(SOLVERS)} solvers in {time.perf_counter() - t0:.0f} s")
     df.to_csv(out / "bench.csv", index=False)
     summ = summarise(df)

@@ -94,17 +94,23 @@ def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or expe
 
 @app.command()
 def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and a reduced scaling study (smoke test)"),
-          out: Optional[Path] = typer.Option(None, "--out", help="output folder (default results/bench, "
-                                             "results/bench-quick with --quick)"),
+          out: Optional[Path] = typer.Option(None, "--out", help="output folder (default results/bench; "
+                                             "results/bench-quick with --quick, results/bench-custom with "
+                                             "--solver or --set)"),
           rebuild_bank: bool = typer.Option(False, "--rebuild-bank", help="re-record the bank of horizon problems"),
-          no_scaling: bool = typer.Option(False, "--no-scaling", help="skip the K / M scaling study and end-to-end runs")) -> None:
+          no_scaling: bool = typer.Option(False, "--no-scaling", help="skip the K / M scaling study and end-to-end runs"),
+          solver: Optional[list[str]] = typer.Option(None, "--solver", help="run only these solvers (repeatable): "
+                                                     "cno, ipopt_warm, ipopt_multi10, slsqp_warm"),
+          settings: Optional[list[str]] = typer.Option(None, "--set", help="planner setting for every solver, "
+                                                       "KEY=VALUE (repeatable), e.g. --set neuro.max_steps=15")) -> None:
     """Benchmark CNO against IPOPT (warm, 10 random starts) and SLSQP on recorded horizon problems."""
     from .bench import bench_command
     from .config import PROJECT_ROOT
-    if out is None:
-        out = PROJECT_ROOT / "results" / ("bench-quick" if quick else "bench")
+    if out is None:  # results/bench holds the full default run; variants go beside it
+        out = PROJECT_ROOT / "results" / ("bench-quick" if quick else "bench-custom" if solver or settings else "bench")
     try:
-        code = bench_command(out, quick=quick, rebuild_bank=rebuild_bank, scaling=not no_scaling)
+        code = bench_command(out, quick=quick, rebuild_bank=rebuild_bank, scaling=not no_scaling,
+                             solvers=solver, settings=settings)
     except ConfigError as exc:
         _fail(exc)
     raise typer.Exit(code)

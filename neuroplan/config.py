@@ -473,7 +473,7 @@ def load_defaults() -> dict:
 _POSITIVE = {
     "geometry.grid_cell", "geometry.beta", "geometry.waypoint_radius_max", "geometry.waypoint_radius_factor",
     "geometry.max_grid_cells", "problem.obstacle_scale", "problem.eps_h", "neuro.rho", "neuro.eps", "neuro.alpha",
-    "neuro.max_steps", "neuro.tol", "neuro.dual_rate", "cno.particles", "cno.max_iterations", "cno.stall_iterations",
+    "neuro.max_steps", "neuro.tol", "neuro.dual_rate", "neuro.qp_iters", "cno.particles", "cno.max_iterations", "cno.stall_iterations",
     "cno.feas_tol", "cno.wavelet_g", "cno.wavelet_zeta", "cno.budget_s", "procedure.success_pos",
     "procedure.success_psi", "procedure.rest_frac", "procedure.dense_samples", "dsp.n", "dsp.accel_factor",
     "ipopt.max_iter", "ipopt.tol", "ipopt.budget_s",
@@ -485,6 +485,7 @@ _RANGES = {
     "geometry.grid_cell": (1e-6, MAX_COORD), "geometry.beta": (1e-6, 1e12),
     "geometry.inflation_extra": (0.0, MAX_COORD), "geometry.corridor_margin_extra": (0.0, MAX_COORD),
     "geometry.waypoint_radius_max": (0.0, MAX_COORD), "geometry.waypoint_radius_factor": (0.0, MAX_COORD),
+    "neuro.nu_up": (1.0, 1e6),
 }
 
 

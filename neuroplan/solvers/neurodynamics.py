@@ -8,40 +8,58 @@ With rho > 0 and L_rho(x, lam, mu) = f + (||(lam + rho g)^+||^2 - ||lam||^2)/(2 
     eps_d mu'  =  rho h(x)
 
 a two-timescale projection network (the dual layer slower, see Integration) with a
-state-dependent metric D(x). Its equilibria are exactly the KKT points of problem (2): at an equilibrium
-lam = (lam + rho g)^+ gives lam >= 0, g <= 0, lam.g = 0; h = 0; and, D being positive
-definite with the structure below, x = P_Omega(x - alpha D^-1 grad L) holds iff x is a
-stationary point of L over the box (Bertsekas, "Projected Newton methods for optimization
-problems with simple constraints", SIAM J. Control Optim. 20(2), 1982), i.e. iff
--grad_x L lies in the normal cone of Omega at x. ``tests/test_neurodynamics.py`` checks this.
+state-dependent metric D(x) and the projection taken in that metric. Its equilibria are
+exactly the KKT points of problem (2): at an equilibrium lam = (lam + rho g)^+ gives
+lam >= 0, g <= 0, lam.g = 0; h = 0; and for any positive definite D, x = P^D_Omega(x -
+alpha D^-1 grad L) holds iff -grad_x L lies in the normal cone of Omega at x (the
+projection in a metric is the minimiser of a strictly convex quadratic over the box).
+``tests/test_neurodynamics.py`` checks this.
 
 Metric (``neuro.metric``):
 
-* ``gauss_newton`` (default): D = 2 J_r^T J_r + rho J_gA^T J_gA + rho J_h^T J_h + delta I,
-  where f = ||r||^2 + f_rest (see problems.py) and A are the constraints whose shifted
-  multiplier (lam + rho g)^+ is positive; rows/columns of inputs that sit on a bound with
-  the gradient pushing outward are replaced by their diagonal (Bertsekas' reduced metric),
-  so the projection in that metric is the plain clip. The plain first-order flow (D = I)
-  crawls on these problems (SPEC §4.1: Hessian eigenvalues up to 255 against flat
-  directions); the Gauss-Newton metric makes the primal layer converge in a few
-  neuronal time constants.
-* ``newton``: the exact Hessian of the Lagrangian (CasADi), its eigenvalues clipped from
-  below, plus the Gauss-Newton terms of the penalty; slower per step, rarely better here.
-* ``identity``: the plain model (3), D = I.
+* ``gauss_newton`` (default): D = H_f + rho J_gA^T J_gA + rho J_h^T J_h + nu' I with
+  H_f = 2 J_r^T J_r, where f = ||r||^2 + f_rest (see problems.py). The plain first-order
+  flow (D = I) crawls on these problems (SPEC §4.1: Hessian eigenvalues up to 255 against
+  flat directions); the metric makes the primal layer converge in a few neuronal time
+  constants.
+* ``newton``: H_f = the exact Hessian of the Lagrangian (CasADi), its eigenvalues clipped
+  from below; slower per step, rarely better here.
+* ``identity``: the plain model (3), D = I, P_Omega the clip.
 
-Integration: explicit Euler in neuronal time with step eps (one neuronal time unit per
-step) and step control on the merit function L_rho(., lam, mu): the metric is regularised,
-D = H + nu I (Levenberg-Marquardt), and nu grows (x4, up to 10 times) until the step
-x <- P_Omega(x - alpha D^-1 grad L) decreases L_rho (Armijo, c = 1e-4); a model for which
-no trial decreases L_rho stays where it is, so L_rho never increases along the primal
-flow; nu shrinks (/3) after a first-try success. The projection is a clip, so x stays in
-Omega at every step. The dual layer moves on the slow timescale: once a model's primal
-residual falls below omega (1e-2, shrinking x0.2 after every dual move, down to tol) its
-multipliers take one step of rate ``dual_rate`` (1: the method-of-multipliers update).
+Integration (metric models). The penalty terms of L_rho are stiff (rho J_g^T J_g against
+the objective's curvature) and switch on and off with their active set, so they are
+integrated linearly implicitly (semi-implicit Euler): the full step y - x minimises over
+the box the convex model
 
-Stopping rule per model: ||eps x'||_inf <= tol, dual residual ||(lam + rho g)^+ - lam||_inf
-<= tol and ||h||_inf <= tol, or the budget of ``max_steps`` Euler steps (neuronal time)
-runs out. A model whose derivatives turn non-finite stops and counts as failed.
+    m(y) = alpha [grad f + J_h^T (mu + rho h)].(y - x) + |y - x|^2_{H_f + rho J_h^T J_h + nu' I} / 2
+           + (1 / 2 rho) ||(lam + rho (g + J_g (y - x)))^+||^2,
+
+whose gradient at y = x is alpha grad L_rho, so the equilibria are unchanged; the penalty
+set A is the one at y (not at x). This box-constrained piecewise quadratic is solved for
+all models at once by a semismooth Newton (primal-dual active-set) iteration on the penalty
+set and the bounds (Hintermueller, Ito, Kunisch, SIAM J. Optim. 13(3), 2003) warm-started
+from the model's sets of the previous step, at most ``qp_iters`` passes, every pass's
+iterate clipped into the box a candidate and the one that lowers m most kept (a model
+none of whose passes lowers m takes the diagonally scaled projected-gradient step). Step
+control on the merit function L_rho(., lam, mu): the Euler step dt (neuronal time, in
+units of eps) halves, up to ``max_halvings`` times, until x + dt (y - x) satisfies Armijo
+(c = 1e-4, changes at rounding level count as none); a model for which no trial does
+stays put, so L_rho never increases along the primal flow. The Levenberg-Marquardt weight
+nu' = (nu + regularisation) x the metric's largest diagonal entry, nu shrinking /3 after a
+full step and growing x``nu_up`` after a shortened one. x stays in Omega at every step.
+The identity metric keeps the plain model: a projected-arc search on clip(x - dt alpha
+grad L).
+
+The dual layer moves on the slow timescale: once a model's primal residual falls below
+omega (1e-2, shrinking x0.2 after every dual move, down to tol) its multipliers take one
+step of rate ``dual_rate`` (1: the method-of-multipliers update).
+
+Stopping rule per model: ||eps x'||_inf <= tol, the natural residual ||x - P_Omega(x -
+grad L)||_inf <= tol, the dual residual ||(lam + rho g)^+ - lam||_inf <= tol and ||h||_inf
+<= tol, or the budget of ``max_steps`` Euler steps (neuronal time) runs out: CNO re-seeds
+the models and runs them again, so a short budget per run is a trade between PSO
+exchanges and local descent (``neuroplan bench`` measured it: 15 steps). A model whose
+derivatives turn non-finite stops and counts as failed.
 
 All M models of a population advance together as one vectorised computation: one CasADi
 ``map`` call evaluates every model's derivatives, numpy does the rest batched along axis 0.
@@ -85,13 +103,13 @@ class NeurodynamicModel:
         self.dual_rate = float(cfg["dual_rate"])
         self.max_steps = int(cfg["max_steps"])
         self.tol = float(cfg["tol"])
-        self.max_halvings = int(cfg.get("max_halvings", 10))
+        self.max_halvings = min(int(cfg.get("max_halvings", 10)), 60)  # 2^-60: below rounding
         self.nu_up = float(cfg.get("nu_up", 4.0))
         self.lm0 = 1e-2
         self.near = float(cfg.get("near", 0.0))
         self.omega0 = 1e-2
         self.omega_shrink = 0.2
-        self.qp_iters = int(cfg.get("qp_iters", 10))
+        self.qp_iters = max(1, int(cfg.get("qp_iters", 3)))
 
     # ------------------------------------------------------------------ pieces
     def merit(self, f, g, h, lam, mu):
@@ -146,9 +164,10 @@ class NeurodynamicModel:
         the metric (Levenberg-Marquardt). Solved per model by a semismooth Newton
         (primal-dual active-set) iteration on the penalty set A and the bounds together,
         vectorised over the population (Hintermueller, Ito, Kunisch, SIAM J. Optim. 13(3),
-        2003), for at most ``qp_iters`` passes; a model whose sets have not settled keeps its
-        last iterate clipped into the box if it lowers m, else the diagonally scaled
-        projected gradient step.
+        2003), for at most ``qp_iters`` passes, starting from ``sets`` (the model's sets of
+        its previous step) if given; of every pass's iterate clipped into the box, the one
+        that lowers m most is the step, else (none does) the diagonally scaled projected
+        gradient step. Returns (s, grad L, the sets of the chosen step).
         """
         rho, al = self.rho, self.alpha
         P = self.problem
@@ -314,12 +333,12 @@ class NeurodynamicModel:
                 dt[j[~ok]] *= 0.5
             # no acceptable step: the model stays where it is (L_rho never increases)
             dt[~moved] = 0.0
-
+            # Levenberg-Marquardt: the metric's regularisation shrinks after a full step and
+            # grows by nu_up after a shortened one (growing it by nu_up per halving instead
+            # was measured worse on the bench: 95% instead of 100% of UWV problems within 1e-3)
             full = dt == 1.0
             nu[idx[full]] = np.maximum(nu[idx[full]] / 3.0, 1e-9)
-            # a shortened step: the metric's regularisation grows by nu_up per halving
-            halvings = np.where(dt > 0, -np.log2(np.maximum(dt, 1e-300)), self.max_halvings + 1.0)
-            nu[idx[~full]] = np.minimum(np.maximum(nu[idx[~full]], 1e-6) * self.nu_up ** halvings[~full], 1e12)
+            nu[idx[~full]] = np.minimum(nu[idx[~full]] * self.nu_up, 1e12)
             X[idx] = np.clip(Xn, -1.0, 1.0)
             t_neuro[idx] += dt * self.eps
             # dual layer on the slow timescale: it moves once the primal layer has (nearly)
