@@ -282,11 +282,22 @@ def _rng(i: int, solver: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([2022, i, SOLVERS.index(solver) if solver in SOLVERS else 99]))
 
 
+#: sections of a resolved config that configure the solvers; the bench takes them from the
+#: current defaults (not from the recorded run), so a bank recorded once measures the solver
+#: code and settings of today. The problem itself (vehicle, horizon, weights, geometry)
+#: stays as recorded: the parameter vectors were built for it.
+SOLVER_SECTIONS = ("neuro", "cno", "ipopt")
+
+
 def apply_settings(resolved: dict, settings: dict) -> dict:
-    """A copy of ``resolved`` with dotted ``section.key`` settings applied (values type-checked
-    against the defaults); ConfigError names a bad key or value."""
-    from .config import check_against_default
+    """A copy of ``resolved`` with today's solver defaults (SOLVER_SECTIONS) and then the
+    dotted ``section.key`` settings applied (values type-checked against the defaults);
+    ConfigError names a bad key or value."""
+    from .config import check_against_default, load_defaults
     out = copy.deepcopy(resolved)
+    defaults = load_defaults()
+    for sec in SOLVER_SECTIONS:
+        out[sec] = copy.deepcopy(defaults[sec])
     for dotted, value in settings.items():
         parts = dotted.split(".")
         if len(parts) != 2 or parts[0] not in out or not isinstance(out[parts[0]], dict) or parts[1] not in out[parts[0]]:
@@ -421,7 +432,7 @@ def plot_bench(df: pd.DataFrame, path: Path) -> None:
         ax.set_xlabel("solve time [s]")
         ax.set_ylabel("relative gap to best feasible (1e-9 floor; x = infeasible)")
         ax.set_title(f"{veh.upper()}: {g['problem'].nunique()} horizon problems")
-        ax.legend(fontsize=8, loc="center right")
+        ax.legend(fontsize=8, loc="upper left", framealpha=0.9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -434,12 +445,14 @@ def _resize_warm(warm: np.ndarray, n_old: int, n_new: int) -> np.ndarray:
     return np.hstack([warm, np.zeros((warm.shape[0], n_new - n_old))])
 
 
-def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), log=print) -> pd.DataFrame:
+def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), log=print,
+                settings: dict | None = None) -> pd.DataFrame:
     """CNO time and gap against K (M = 10) and M (K = 20) on navigation problems of the bank."""
     from .vehicles import make_vehicle
     store = _Problems()
     rows = []
     chosen = []
+    runs = [apply_settings(r, settings or {}) for r in bank.runs]
     for veh in dict.fromkeys(p.vehicle for p in bank.problems):
         nav = [p for p in bank.problems if p.vehicle == veh and p.kind == "navigate"]
         idx = np.linspace(0, len(nav) - 1, min(per_vehicle, len(nav))).round().astype(int)
@@ -447,7 +460,7 @@ def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), l
     configs = [(K, 10) for K in Ks] + [(20, M) for M in Ms if M != 10]
     for K in Ks:
         for j, bp in enumerate(chosen):
-            resolved = bank.runs[bp.run]
+            resolved = runs[bp.run]
             nx = make_vehicle(vehicle_from_resolved(resolved)).nx
             P, res, cache = store.get(resolved, bp.kind, _n_facets(nx, bp.pvec), K)
             m = P.m
@@ -491,14 +504,14 @@ def scaling_table(raw: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def end_to_end(cases=(("a", "uwv", 0), ("d", "asv", 0)), log=print) -> pd.DataFrame:
+def end_to_end(cases=(("a", "uwv", 0), ("d", "asv", 0)), log=print, settings: dict | None = None) -> pd.DataFrame:
     """Wall time of full NDP runs (Procedure 1 with CNO, default settings), one per vehicle."""
     from .procedure import run_procedure
     from .runner import case_seed
     from .solvers import make_solver_factory
     rows = []
     for terrain, vehicle, start in cases:
-        resolved = _resolved_case(terrain, vehicle, start, planner="ndp")
+        resolved = _resolved_case(terrain, vehicle, start, planner="ndp", overrides=settings)
         t0 = time.perf_counter()
         out = run_procedure(resolved, make_solver_factory(resolved), np.random.default_rng(case_seed(resolved)))
         wall = time.perf_counter() - t0
@@ -517,19 +530,24 @@ def plot_scaling(tab: pd.DataFrame, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for veh, g in tab.groupby("vehicle"):
+    for (veh, g), col in zip(tab.groupby("vehicle"), ("tab:blue", "tab:green", "tab:purple", "tab:brown"), strict=False):
         gk = g[g.M == 10].sort_values("K")
-        axes[0].plot(gk["K"], gk["median_s"], "o-", label=f"{veh} median")
-        axes[0].plot(gk["K"], gk["p95_s"], "o--", alpha=0.6, label=f"{veh} p95")
+        axes[0].plot(gk["K"], gk["median_s"], "o-", color=col, label=f"{veh} median")
+        axes[0].plot(gk["K"], gk["p95_s"], "o--", color=col, alpha=0.5, label=f"{veh} p95")
         gm = g[g.K == 20].sort_values("M")
-        axes[1].plot(gm["M"], gm["median_s"], "o-", label=f"{veh} median")
-        axes[1].plot(gm["M"], gm["p95_s"], "o--", alpha=0.6, label=f"{veh} p95")
+        axes[1].plot(gm["M"], gm["median_s"], "o-", color=col, label=f"{veh} median")
+        axes[1].plot(gm["M"], gm["p95_s"], "o--", color=col, alpha=0.5, label=f"{veh} p95")
     for ax, xl, xs in ((axes[0], "horizon length K (M = 10)", (10, 20, 40)), (axes[1], "population M (K = 20)", (5, 10, 20))):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xticks(xs)
         ax.set_xticklabels([str(x) for x in xs])
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_minor_locator(NullLocator())
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.set_xlabel(xl)
         ax.set_ylabel("CNO solve time [s]")
         ax.grid(True, which="both", alpha=0.3)
@@ -546,6 +564,41 @@ def growth_exponent(tab: pd.DataFrame, vehicle: str, axis: str) -> float:
     if len(g) < 2:
         return float("nan")
     return float(np.polyfit(np.log(g[axis].to_numpy(float)), np.log(g["median_s"].to_numpy()), 1)[0])
+
+
+# ----------------------------------------------------------------------------- profile
+def profile_cno(bank: Bank, settings: dict | None = None, top: int = 25) -> str:
+    """cProfile of CNO on every bank problem (after one warm-up solve per problem type):
+    the functions with the most own time, as text."""
+    import cProfile
+    import io
+    import pstats
+
+    from .vehicles import make_vehicle
+    store = _Problems()
+    runs = [apply_settings(r, settings or {}) for r in bank.runs]
+    jobs = []
+    for i, bp in enumerate(bank.problems):
+        resolved = runs[bp.run]
+        nx = make_vehicle(vehicle_from_resolved(resolved)).nx
+        P, res, cache = store.get(resolved, bp.kind, _n_facets(nx, bp.pvec))
+        if ("cno", None) not in cache:
+            with np.errstate(all="ignore"):
+                solve_cno(P, res, cache, bp.pvec, bp.warm, np.random.default_rng(0))
+        jobs.append((i, P, res, cache, bp))
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    with np.errstate(all="ignore"):
+        for i, P, res, cache, bp in jobs:
+            solve_cno(P, res, cache, bp.pvec, bp.warm, _rng(i, "cno"))
+    prof.disable()
+    wall = time.perf_counter() - t0
+    buf = io.StringIO()
+    buf.write(f"cProfile of CNO on {len(jobs)} bank problems: {wall:.1f} s under the profiler "
+              f"({1e3 * wall / max(len(jobs), 1):.0f} ms per solve, profiler overhead included)\n\n")
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(top)
+    return buf.getvalue().replace(str(PROJECT_ROOT) + os.sep, "")
 
 
 # ----------------------------------------------------------------------------- command
@@ -565,7 +618,8 @@ def _fmt_table(df: pd.DataFrame) -> str:
 
 
 def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, scaling: bool = True,
-                  solvers: list[str] | None = None, settings: list[str] | None = None) -> int:
+                  solvers: list[str] | None = None, settings: list[str] | None = None,
+                  profile: bool = False) -> int:
     out = Path(out)
     log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     solvers = tuple(solvers) if solvers else SOLVERS
@@ -575,6 +629,7 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
     settings_d = parse_settings(settings or [])
     from .config import load_defaults
     probe = {k: v for k, v in load_defaults().items() if isinstance(v, dict)}
+    probe.update({"vehicle": {}, "horizon": {}})
     apply_settings(probe, settings_d)  # bad keys or values: exit 2 before anything runs
     bank_path = out / "bank.npz"
     full_bank = PROJECT_ROOT / "results" / "bench" / "bank.npz"
@@ -589,6 +644,11 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
     save_bank(bank, bank_path)
     pd.DataFrame([{k: getattr(p, k) for k in ("problem", "vehicle", "terrain", "start", "step", "kind", "tag")}
                   for p in bank.problems]).to_csv(out / "bank.csv", index=False)
+    if profile:
+        text = profile_cno(bank, settings_d)
+        (out / "profile.txt").write_text(text)
+        print(text)
+        return 0
     t0 = time.perf_counter()
     df = run_bank(bank, solvers=solvers, log=log, settings=settings_d)
     log(f"bench: {len(bank.problems)} problems x {len(SOLVERS)} solvers in {time.perf_counter() - t0:.0f} s")
@@ -607,10 +667,11 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
     print("\n".join(text[2:]))
     if scaling:
         per = 3 if quick else 8
-        raw = run_scaling(bank, per, Ks=(10, 20) if quick else (10, 20, 40), Ms=(5, 10) if quick else (5, 10, 20), log=log)
+        raw = run_scaling(bank, per, Ks=(10, 20) if quick else (10, 20, 40), Ms=(5, 10) if quick else (5, 10, 20), log=log,
+                          settings=settings_d)
         raw.to_csv(out / "scaling_raw.csv", index=False)
         tab = scaling_table(raw)
-        e2e = end_to_end(log=log) if not quick else pd.DataFrame()
+        e2e = end_to_end(log=log, settings=settings_d) if not quick else pd.DataFrame()
         tab.to_csv(out / "scaling.csv", index=False)
         if len(e2e):
             e2e.to_csv(out / "end_to_end.csv", index=False)

@@ -102,15 +102,19 @@ def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and 
           solver: Optional[list[str]] = typer.Option(None, "--solver", help="run only these solvers (repeatable): "
                                                      "cno, ipopt_warm, ipopt_multi10, slsqp_warm"),
           settings: Optional[list[str]] = typer.Option(None, "--set", help="planner setting for every solver, "
-                                                       "KEY=VALUE (repeatable), e.g. --set neuro.max_steps=15")) -> None:
+                                                       "KEY=VALUE (repeatable), e.g. --set neuro.max_steps=15"),
+          profile: bool = typer.Option(False, "--profile", help="only profile CNO on the bank (cProfile); "
+                                       "writes profile.txt")) -> None:
     """Benchmark CNO against IPOPT (warm, 10 random starts) and SLSQP on recorded horizon problems."""
     from .bench import bench_command
     from .config import PROJECT_ROOT
     if out is None:  # results/bench holds the full default run; variants go beside it
         out = PROJECT_ROOT / "results" / ("bench-quick" if quick else "bench-custom" if solver or settings else "bench")
+        if profile and not (quick or solver or settings):
+            out = PROJECT_ROOT / "results" / "bench"  # profile.txt beside the bench it explains
     try:
         code = bench_command(out, quick=quick, rebuild_bank=rebuild_bank, scaling=not no_scaling,
-                             solvers=solver, settings=settings)
+                             solvers=solver, settings=settings, profile=profile)
     except ConfigError as exc:
         _fail(exc)
     raise typer.Exit(code)
