@@ -292,13 +292,16 @@ def _smax(a: list, beta: float):
 
 
 #: gcc flags of the hot functions (derivatives and merit trials): -O3 with the host's
-#: instruction set is about 2x faster than -O1 here (0.32 against 0.74 ms for derivs of 10
-#: UWV candidates) at about 40 s of one-off compile time; the cache key includes the CPU
-FAST_FLAGS = ("-O3", "-march=native")
-#: above this much generated C (long horizons: K = 40 gives 15 MB), -O3 costs minutes and
+#: instruction set is 2-3x faster than -O1 here (0.33 against 0.74-1.07 ms for the
+#: derivatives of 10 UWV candidates) at about 40 s of one-off compile time; the cache key
+#: includes the CPU. -ffp-contract=off forbids fused multiply-adds, so the compiled
+#: functions give bitwise the same numbers as CasADi's interpreter and as a plain -O1
+#: build on any x86-64 machine (checked on this one): results do not depend on the CPU.
+FAST_FLAGS = ("-O3", "-march=native", "-ffp-contract=off")
+#: above this much generated C (K = 20: 4 MB UWV, 9 MB ASV; K = 40: 15 MB UWV), -O3 costs minutes and
 #: gigabytes of compiler memory, so such functions are compiled with these flags instead
-LARGE_SOURCE_BYTES = 8_000_000
-LARGE_FLAGS = ("-O1", "-march=native")
+LARGE_SOURCE_BYTES = 12_000_000
+LARGE_FLAGS = ("-O1", "-march=native", "-ffp-contract=off")
 
 
 def _cpu_id() -> str:

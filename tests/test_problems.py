@@ -113,3 +113,23 @@ def test_compiled_functions_agree(tmp_path, monkeypatch):
     v = np.array([0.3, -1.2, 2.0])
     np.testing.assert_allclose(np.asarray(fc(v)), np.asarray(fn(v)), rtol=1e-14)
     assert compiled(fn).name() == "toy"  # second call loads the cached library
+
+
+def test_fast_flags_give_bitwise_the_interpreted_numbers(tmp_path, monkeypatch):
+    """The hot functions' flags (-O3 -march=native) must not change a single bit: no fused
+    multiply-adds (-ffp-contract=off), so results do not depend on the machine's CPU."""
+    import shutil
+
+    import casadi as ca
+
+    from neuroplan.problems import FAST_FLAGS, compiled
+    if shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("NEUROPLAN_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 3)
+    e = x[0] * x[1] + x[1] * x[2] - x[2] * x[0] + 0.1 * x[0]
+    fn = ca.Function("dots", [x], [ca.vertcat(e, ca.gradient(e * e, x))])
+    V = np.random.default_rng(0).uniform(-1.0, 1.0, (3, 2000))
+    ref = np.asarray(fn.map(2000)(V))
+    got = np.asarray(compiled(fn, FAST_FLAGS).map(2000)(V))
+    assert np.array_equal(got, ref)
