@@ -302,6 +302,10 @@ FAST_FLAGS = ("-O3", "-march=native", "-ffp-contract=off")
 #: gigabytes of compiler memory, so such functions are compiled with these flags instead
 LARGE_SOURCE_BYTES = 12_000_000
 LARGE_FLAGS = ("-O1", "-march=native", "-ffp-contract=off")
+#: above this, not even -O1 pays: the ASV's K = 40 derivatives (33 MB of C) took gcc -O1
+#: 20 GB of memory, and at -O0 (67 s, 6.8 GB) ran slower than CasADi's interpreter (35
+#: against 23 ms for 10 candidates), so such functions stay interpreted
+HUGE_SOURCE_BYTES = 20_000_000
 
 
 def _cpu_id() -> str:
@@ -339,6 +343,8 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
         cg.add(fn)
         cg.generate(tmp + os.sep)
         src = Path(tmp, f"{name}.c").read_bytes()
+        if len(src) > HUGE_SOURCE_BYTES:
+            return fn
         if flags == FAST_FLAGS and len(src) > LARGE_SOURCE_BYTES:
             flags = LARGE_FLAGS
         tag = " ".join(flags) + ca.__version__ + (_cpu_id() if any("native" in f for f in flags) else "")
