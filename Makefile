@@ -32,7 +32,7 @@ terrains: $(STAMP)
 # 20 min on 2 cores), every NDP run verified, then Figs. 1-10 and Table I redrawn from the
 # saved run folders. DSP runs that miss the goal make `run` exit 1; that is a result.
 reproduce: $(STAMP)
-	$(BIN)/neuroplan run configs/paper.yaml --force; rc=$$?; [ $$rc -le 1 ] || exit $$rc
+	$(BIN)/neuroplan run configs/paper.yaml --force --prune; rc=$$?; [ $$rc -le 1 ] || exit $$rc
 	$(BIN)/neuroplan verify results/paper/*-ndp-*
 	$(BIN)/neuroplan plot results/paper
 	@echo "figures: results/paper/figures/ (fig01.png ... fig10.png, table1.csv)"
@@ -40,7 +40,7 @@ reproduce: $(STAMP)
 # CI's check that the pipeline reproduces: a reduced paper experiment (terrains a and d,
 # both vehicles, start 0, NDP and DSP), every NDP run verified, all ten figures drawn.
 reproduce-ci: $(STAMP)
-	$(BIN)/neuroplan run configs/paper-ci.yaml --force; rc=$$?; [ $$rc -le 1 ] || exit $$rc
+	$(BIN)/neuroplan run configs/paper-ci.yaml --force --prune; rc=$$?; [ $$rc -le 1 ] || exit $$rc
 	$(BIN)/neuroplan verify results/paper-ci/*-ndp-*
 	$(BIN)/neuroplan plot results/paper-ci
 	@echo "figures: results/paper-ci/figures/"

@@ -39,11 +39,13 @@ def terrain(ref: str = typer.Argument(..., help="terrain name (under terrains/) 
 @app.command()
 def run(experiment: Path = typer.Argument(..., help="experiment YAML (SPEC §9)"),
         jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="parallel cases (default: all cores)"),
-        force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete")) -> None:
+        force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete"),
+        prune: bool = typer.Option(False, "--prune", help="remove run folders of the output folder that are not "
+                                   "cases of this experiment (e.g. from older settings)")) -> None:
     """Run every case of an experiment grid and write its run folders and metrics.csv."""
     from .runner import run_experiment
     try:
-        code = run_experiment(experiment, jobs=jobs, force=force)
+        code = run_experiment(experiment, jobs=jobs, force=force, prune=prune)
     except ConfigError as exc:
         _fail(exc)
     raise typer.Exit(code)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -95,7 +96,16 @@ def check_output(exp: Experiment, create: bool = True) -> Path:
     return out
 
 
-def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bool = False) -> int:
+def stale_run_dirs(out: Path, cases: list[dict]) -> list[Path]:
+    """Complete run folders in ``out`` that are not cases of this grid (other settings or
+    code defaults than today's): they would stay in metrics.csv and the figures."""
+    from .results import complete_run_dirs
+    ids = {run_id(c) for c in cases}
+    return [d for d in complete_run_dirs(out) if d.name not in ids]
+
+
+def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bool = False,
+                   prune: bool = False) -> int:
     exp = load_experiment(path)
     cases = expand_cases(exp)
     out = check_output(exp)
@@ -139,6 +149,16 @@ def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bo
                     abandon(ex)  # workers ignore SIGINT; run folders are atomic, nothing half-written
                     raise
             manager.shutdown()
+    stale = stale_run_dirs(out, cases)
+    if stale and prune:
+        import shutil
+        for d in stale:
+            shutil.rmtree(d, ignore_errors=True)
+        print(f"neuroplan: removed {len(stale)} run folder(s) of {out} that are not cases of this experiment")
+    elif stale:
+        print(f"neuroplan: note: {len(stale)} run folder(s) in {out} are not cases of this experiment "
+              "(other settings or older defaults); they stay in metrics.csv and the figures (--prune removes them)",
+              file=sys.stderr)
     rebuild_metrics_csv(out)
     print_summary(out, cases)
     for f in failures:

@@ -125,3 +125,19 @@ def test_corrupt_bank_is_bad_input(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "bank.npz" in lines[0] and "rebuild-bank" in lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bank.npz"]
+
+
+def test_settings_use_todays_solver_defaults_and_check_keys():
+    from neuroplan.config import ConfigError, load_defaults
+    recorded = B._resolved_case("quick", "uwv", 0)
+    recorded["neuro"]["max_steps"] = 999  # as if recorded under older defaults
+    recorded["problem"]["Q"] = 7.0        # the recorded problem itself stays as it was
+    out = B.apply_settings(recorded, {"cno.particles": 4})
+    assert out["neuro"] == load_defaults()["neuro"]
+    assert out["cno"]["particles"] == 4 and out["problem"]["Q"] == 7.0
+    assert recorded["neuro"]["max_steps"] == 999  # the input is not modified
+    for bad in ({"cno.nope": 1}, {"neuro": 1}, {"cno.particles": "many"}):
+        with pytest.raises(ConfigError):
+            B.apply_settings(recorded, bad)
+    with pytest.raises(ConfigError):
+        B.parse_settings(["cno.particles"])

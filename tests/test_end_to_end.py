@@ -103,3 +103,24 @@ def test_terrain_command_draws(tmp_path):
     proc = _cli("terrain", "a", "--vehicle", "uwv", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert out.stat().st_size > 20_000
+
+
+def test_run_notes_and_prunes_folders_of_other_settings(tmp_path):
+    """A run folder left by other settings (older defaults) stays out of sight only with
+    --prune; without it `run` says so on stderr and keeps it."""
+    import shutil
+    cfg = {"experiment": "st", "terrains": ["quick"], "vehicles": ["uwv"], "planners": ["dsp"], "starts": [0],
+           "seeds": [0], "output": str(tmp_path / "results")}
+    path = tmp_path / "st.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    assert _cli("run", str(path), "--jobs", "1").returncode in (0, 1)
+    exp_dir = tmp_path / "results" / "st"
+    (run,) = [p for p in exp_dir.iterdir() if p.is_dir()]
+    shutil.copytree(run, exp_dir / (run.name[:-10] + "0123456789"))  # as if from other settings
+    p1 = _cli("run", str(path), "--jobs", "1")
+    assert "1 run folder(s)" in p1.stderr and "--prune" in p1.stderr
+    assert len([p for p in exp_dir.iterdir() if p.is_dir()]) == 2
+    p2 = _cli("run", str(path), "--jobs", "1", "--prune")
+    assert p2.returncode in (0, 1)
+    assert [p.name for p in exp_dir.iterdir() if p.is_dir()] == [run.name]
+    assert len((exp_dir / "metrics.csv").read_text().strip().splitlines()) == 2
