@@ -196,8 +196,9 @@ class _Problems:
         return self._cache[key]
 
 
-def _n_facets(P_nx: int, pvec: np.ndarray, max_cells: int = 3) -> int:
-    return (pvec.size - P_nx - 3 - 2) // (max_cells * 3)
+def _n_facets(nx: int, pvec: np.ndarray, max_cells: int = 3) -> int:
+    """max_facets of the HorizonProblem a parameter vector was packed for (see HorizonProblem.n_param)."""
+    return (pvec.size - nx - 3 - 2) // (max_cells * 3)
 
 
 def primary_start(warm: np.ndarray) -> np.ndarray:
@@ -469,7 +470,9 @@ def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), l
             for (Kc, M) in configs:
                 if Kc != K:
                     continue
-                solve_cno(P, res, cache, bp.pvec, warm, np.random.default_rng(0), M) if ("cno", M) not in cache else None
+                if ("cno", M) not in cache:  # one discarded warm-up solve per problem type and M
+                    with np.errstate(all="ignore"):
+                        solve_cno(P, res, cache, bp.pvec, warm, np.random.default_rng(0), M)
                 t0 = time.perf_counter()
                 with np.errstate(all="ignore"):
                     x = solve_cno(P, res, cache, bp.pvec, warm, _rng(j, "cno"), M)
