@@ -245,12 +245,9 @@ def solve_ipopt_multi(P, res, cache, pvec, warm, rng, n_starts: int = MULTISTART
     ip = _ipopt(P, res, cache)
     feas_tol = float(res["cno"]["feas_tol"])
     xs = [ip._run(rng.uniform(-1.0, 1.0, P.n), pvec)[0] for _ in range(n_starts)]
+    from .solvers.ipopt import best_candidate
     X = np.array([x if np.all(np.isfinite(x)) else np.zeros(P.n) for x in xs])
-    f, g, h = P.fgh(X, pvec)
-    viol = P.violation(g, h)
-    feas = np.isfinite(f) & (viol <= feas_tol)
-    i = int(np.flatnonzero(feas)[np.argmin(f[feas])]) if feas.any() else int(np.nanargmin(np.where(np.isfinite(viol), viol, np.inf)))
-    return X[i]
+    return X[best_candidate(P, X, pvec, feas_tol)[0]]
 
 
 def solve_slsqp(P, res, cache, pvec, warm, rng, maxiter: int = 200):

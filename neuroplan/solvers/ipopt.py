@@ -96,18 +96,21 @@ class IpoptSolver:
         if not cands:
             cands = [primary]
         X = np.array(cands)
-        f, g, h = P.fgh(X, pvec)
-        viol = P.violation(g, h)
-        f = np.where(np.isfinite(f), f, np.inf)
-        viol = np.where(np.isfinite(viol), viol, np.inf)
-        feas = viol <= self.feas_tol
-        if feas.any():
-            ib = int(np.flatnonzero(feas)[np.argmin(f[feas])])
-        else:
-            ib = int(np.argmin(viol))
-        feasible = bool(feas[ib])
-        return SolveResult(X[ib].copy(), float(f[ib]), feasible, float(viol[ib]), iters, evals, 0.0,
+        ib, f, viol, feasible = best_candidate(P, X, pvec, self.feas_tol)
+        return SolveResult(X[ib].copy(), f, feasible, viol, iters, evals, 0.0,
                            time.perf_counter() - t0, timed_out, None, "" if feasible else "infeasible")
 
 
-__all__ = ["IpoptSolver"]
+def best_candidate(P: HorizonProblem, X: np.ndarray, pvec: np.ndarray, feas_tol: float):
+    """Index, scaled objective, violation and feasibility of the best of candidates X (k, n):
+    the least objective among those with violation <= feas_tol, else the least violated."""
+    f, g, h = P.fgh(X, pvec)
+    viol = P.violation(g, h)
+    f = np.where(np.isfinite(f), f, np.inf)
+    viol = np.where(np.isfinite(viol), viol, np.inf)
+    feas = viol <= feas_tol
+    ib = int(np.flatnonzero(feas)[np.argmin(f[feas])]) if feas.any() else int(np.argmin(viol))
+    return ib, float(f[ib]), float(viol[ib]), bool(feas[ib])
+
+
+__all__ = ["IpoptSolver", "best_candidate"]

@@ -106,7 +106,6 @@ class NeurodynamicModel:
         self.max_halvings = min(int(cfg.get("max_halvings", 10)), 60)  # 2^-60: below rounding
         self.nu_up = float(cfg.get("nu_up", 4.0))
         self.lm0 = 1e-2
-        self.near = float(cfg.get("near", 0.0))
         self.omega0 = 1e-2
         self.omega_shrink = 0.2
         self.qp_iters = max(1, int(cfg.get("qp_iters", 3)))
@@ -278,7 +277,7 @@ class NeurodynamicModel:
         for step_no in range(1, self.max_steps + 1):
             steps = step_no
             idx = np.flatnonzero(active)
-            dsub = {k: v[idx] for k, v in d.items()}
+            dsub = d if idx.size == M else {k: v[idx] for k, v in d.items()}  # step() does not write d
             s, grad, st = self.step(X[idx], dsub, lam[idx], mu[idx], nu[idx], pvec,
                                     None if sets is None or not have_sets[idx].all() else sets[idx])
             if st is not None:
