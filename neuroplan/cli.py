@@ -18,6 +18,19 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Receding-horizon trajectory planning by collaborative neurodynamic optimisation.")
 
 
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+        print(f"neuroplan {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="print the version and exit")) -> None:
+    """Receding-horizon trajectory planning by collaborative neurodynamic optimisation."""
+
+
 def _fail(exc: ConfigError) -> None:
     print(f"neuroplan: {exc}", file=sys.stderr)
     raise typer.Exit(2)
@@ -43,7 +56,7 @@ def run(experiment: Path = typer.Argument(..., help="experiment YAML (SPEC §9)"
         prune: bool = typer.Option(False, "--prune", help="remove run folders of the output folder that are not "
                                    "cases of this experiment (e.g. from older settings)")) -> None:
     """Run every case of an experiment grid and write its run folders and metrics.csv."""
-    from .runner import run_experiment
+    from .experiments.driver import run_experiment
     try:
         code = run_experiment(experiment, jobs=jobs, force=force, prune=prune)
     except ConfigError as exc:
@@ -59,7 +72,7 @@ def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experi
           dask_local: Optional[int] = typer.Option(None, "--dask-local", help="start a local Dask cluster of N workers"),
           force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete")) -> None:
     """Run a sweep: every combination of the grid, resumable, on a process pool or a Dask cluster."""
-    from .sweep import run_sweep
+    from .experiments.sweep import run_sweep
     try:
         code = run_sweep(sweep_file, executor=executor, jobs=jobs, scheduler=scheduler, dask_local=dask_local,
                          force=force)
@@ -96,7 +109,7 @@ def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or expe
 
 @app.command()
 def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and a reduced scaling study (smoke test)"),
-          out: Optional[Path] = typer.Option(None, "--out", help="output folder (default results/bench; "
+          out: Optional[Path] = typer.Option(None, "--out", help="output folder (default ./results/bench; "
                                              "results/bench-quick with --quick, results/bench-custom with "
                                              "--solver or --set)"),
           rebuild_bank: bool = typer.Option(False, "--rebuild-bank", help="re-record the bank of horizon problems"),
@@ -109,11 +122,8 @@ def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and 
                                        "writes profile.txt")) -> None:
     """Benchmark CNO against IPOPT (warm, 10 random starts) and SLSQP on recorded horizon problems."""
     from .bench import bench_command
-    from .config import PROJECT_ROOT
-    if out is None:  # results/bench holds the full default run; variants go beside it
-        out = PROJECT_ROOT / "results" / ("bench-quick" if quick else "bench-custom" if solver or settings else "bench")
-        if profile and not (quick or solver or settings):
-            out = PROJECT_ROOT / "results" / "bench"  # profile.txt beside the bench it explains
+    if out is None:  # ./results/bench holds the full default run; variants go beside it
+        out = Path("results") / ("bench-quick" if quick else "bench-custom" if solver or settings else "bench")
     try:
         code = bench_command(out, quick=quick, rebuild_bank=rebuild_bank, scaling=not no_scaling,
                              solvers=solver, settings=settings, profile=profile)

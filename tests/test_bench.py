@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from neuroplan import bench as B
+from neuroplan.bench import bank, harness, report
 
 
 def _rec(targets, kinds):
@@ -30,12 +30,12 @@ def test_select_steps_keeps_first_switches_terminal_and_fills_quota():
     targets = [(1, 0)] * 5 + [(2, 0)] * 6 + [(3, 1)] * 6 + [(3, 1)] * 5
     kinds = ["navigate"] * 17 + ["terminal"] * 5
     rec, nx = _rec(targets, kinds)
-    sel = dict(B.select_steps(rec, nx, 8))
+    sel = dict(bank.select_steps(rec, nx, 8))
     assert len(sel) == 8
     assert sel[0] == "first" and sel[5] == "switch" and sel[11] == "switch" and sel[17] == "terminal"
     assert sum(v == "regular" for v in sel.values()) == 4
     # a quota smaller than the special steps keeps the first and the terminal step
-    sel2 = dict(B.select_steps(rec, nx, 3))
+    sel2 = dict(bank.select_steps(rec, nx, 3))
     assert len(sel2) == 3 and sel2[0] == "first" and sel2[17] == "terminal"
 
 
@@ -48,8 +48,8 @@ def test_gaps_are_relative_to_the_best_feasible_result():
         "objective": [2.0, 2.2, 1.0, 3.0, 5.0, 6.0],
         "feasible": [True, True, False, True, False, False],
     })
-    g = B.add_gaps(df)
-    assert list(g.columns) == B.BENCH_COLUMNS
+    g = harness.add_gaps(df)
+    assert list(g.columns) == harness.BENCH_COLUMNS
     p = g[g.problem == "p"].set_index("solver")["gap"]
     assert p["cno"] == 0.0  # the infeasible 1.0 does not count as the best
     assert p["ipopt_warm"] == pytest.approx(0.1)
@@ -65,8 +65,8 @@ def test_goals_report_a_missed_quality_goal():
                         ("ipopt_multi10", 1.0, 0.2), ("slsqp_warm", 1.0, 0.02)):
             rows.append({"problem": f"p{i}", "vehicle": "uwv", "solver": s, "solve_time_s": t,
                          "objective": J, "feasible": True})
-    df = B.add_gaps(pd.DataFrame(rows))
-    gl = {name: (ok, meas) for name, ok, meas in B.goals(df, {"uwv": 0.5})}
+    df = harness.add_gaps(pd.DataFrame(rows))
+    gl = {name: (ok, meas) for name, ok, meas in report.goals(df, {"uwv": 0.5})}
     ok, meas = gl["CNO within 1e-3 of the best on >= 95% of the bank"]
     assert not ok and meas == "90.0%"
     ok, meas = gl["uwv: CNO median <= 10-start IPOPT median"]
@@ -77,20 +77,20 @@ def test_goals_report_a_missed_quality_goal():
 @pytest.fixture(scope="module")
 def tiny_bank():
     """Two problems recorded from a real closed-loop IPOPT run on the quick terrain."""
-    resolved = B._resolved_case("quick", "uwv", 0)
-    rec = B.record_run(resolved)
+    resolved = bank._resolved_case("quick", "uwv", 0)
+    rec = bank.record_run(resolved)
     assert len(rec) >= 3 and rec[0]["warm"].shape[0] == 1 and rec[1]["warm"].shape[0] == 2
     nx = 5
-    sel = B.select_steps(rec, nx, 2)
-    probs = [B.BankProblem(f"quick-uwv-s0-k{k:03d}", "uwv", "quick", 0, k, rec[k]["kind"], tag, 0,
+    sel = bank.select_steps(rec, nx, 2)
+    probs = [bank.BankProblem(f"quick-uwv-s0-k{k:03d}", "uwv", "quick", 0, k, rec[k]["kind"], tag, 0,
                            rec[k]["pvec"], rec[k]["warm"]) for k, tag in sel]
-    return B.Bank([resolved], probs)
+    return bank.Bank([resolved], probs)
 
 
 def test_bank_roundtrip_is_exact(tiny_bank, tmp_path):
     path = tmp_path / "bank.npz"
-    B.save_bank(tiny_bank, path)
-    back = B.load_bank(path)
+    bank.save_bank(tiny_bank, path)
+    back = bank.load_bank(path)
     assert back.runs == tiny_bank.runs
     for a, b in zip(tiny_bank.problems, back.problems, strict=True):
         assert a.problem == b.problem and a.kind == b.kind and a.tag == b.tag
@@ -98,21 +98,21 @@ def test_bank_roundtrip_is_exact(tiny_bank, tmp_path):
 
 
 def test_run_bank_judges_every_solver_alike(tiny_bank):
-    df = B.run_bank(tiny_bank, log=None)
-    assert list(df.columns) == B.BENCH_COLUMNS
-    assert len(df) == len(tiny_bank.problems) * len(B.SOLVERS)
+    df = harness.run_bank(tiny_bank, log=None)
+    assert list(df.columns) == harness.BENCH_COLUMNS
+    assert len(df) == len(tiny_bank.problems) * len(harness.SOLVERS)
     for pid, g in df.groupby("problem"):
-        assert set(g.solver) == set(B.SOLVERS)
+        assert set(g.solver) == set(harness.SOLVERS)
         assert g.feasible.any(), pid
         assert g.gap.min() == 0.0
         assert (g.gap.dropna() >= 0).all()
         assert (g.solve_time_s > 0).all()
     # recomputing a solver's objective from scratch gives the recorded value
     bp = tiny_bank.problems[0]
-    store = B._Problems()
-    P, res, cache = store.get(tiny_bank.runs[0], bp.kind, B._n_facets(5, bp.pvec))
-    x = B.solve_ipopt_warm(P, res, cache, bp.pvec, bp.warm, np.random.default_rng(0))
-    J, ok = B.judge(P, x, bp.pvec, float(res["cno"]["feas_tol"]))
+    store = harness._Problems()
+    P, res, cache = store.get(tiny_bank.runs[0], bp.kind, harness._n_facets(5, bp.pvec))
+    x = harness.solve_ipopt_warm(P, res, cache, bp.pvec, bp.warm, np.random.default_rng(0))
+    J, ok = harness.judge(P, x, bp.pvec, float(res["cno"]["feas_tol"]))
     row = df[(df.problem == bp.problem) & (df.solver == "ipopt_warm")].iloc[0]
     assert J[0] == pytest.approx(row.objective, rel=1e-9) and bool(ok[0]) == bool(row.feasible)
 
@@ -129,15 +129,15 @@ def test_corrupt_bank_is_bad_input(tmp_path):
 
 def test_settings_use_todays_solver_defaults_and_check_keys():
     from neuroplan.config import ConfigError, load_defaults
-    recorded = B._resolved_case("quick", "uwv", 0)
+    recorded = bank._resolved_case("quick", "uwv", 0)
     recorded["neuro"]["max_steps"] = 999  # as if recorded under older defaults
     recorded["problem"]["Q"] = 7.0        # the recorded problem itself stays as it was
-    out = B.apply_settings(recorded, {"cno.particles": 4})
+    out = harness.apply_settings(recorded, {"cno.particles": 4})
     assert out["neuro"] == load_defaults()["neuro"]
     assert out["cno"]["particles"] == 4 and out["problem"]["Q"] == 7.0
     assert recorded["neuro"]["max_steps"] == 999  # the input is not modified
     for bad in ({"cno.nope": 1}, {"neuro": 1}, {"cno.particles": "many"}):
         with pytest.raises(ConfigError):
-            B.apply_settings(recorded, bad)
+            harness.apply_settings(recorded, bad)
     with pytest.raises(ConfigError):
-        B.parse_settings(["cno.particles"])
+        harness.parse_settings(["cno.particles"])

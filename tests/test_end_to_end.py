@@ -46,7 +46,7 @@ def test_same_seed_same_bytes(quick_run, tmp_path):
     import numpy as np  # noqa: F401
 
     from neuroplan.config import load_experiment
-    from neuroplan.runner import expand_cases, run_case
+    from neuroplan.experiments.driver import expand_cases, run_case
     tmp, cfg, _ = quick_run
     exp = load_experiment(tmp / "quick.yaml")
     case = [c for c in expand_cases(exp) if c["run"]["vehicle"] == "uwv"][0]

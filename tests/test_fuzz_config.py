@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from hypothesis.errors import InvalidArgument
 
 from neuroplan.config import (
-    PROJECT_ROOT,
+    data_root,
     ConfigError,
     experiment_from_dict,
     load_defaults,
@@ -31,14 +31,14 @@ from neuroplan.config import (
     terrain_from_dict,
     vehicle_from_dict,
 )
-from neuroplan.gridpath import check_grid_size
+from neuroplan.world.gridpath import check_grid_size
 from neuroplan.vehicles import make_vehicle
 
 pytestmark = pytest.mark.filterwarnings("error")
 FUZZ = settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", 200)), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
-TERRAINS = {n: yaml.safe_load((PROJECT_ROOT / "terrains" / f"{n}.yaml").read_text()) for n in ("quick", "b", "e")}
-VEHICLES = {n: yaml.safe_load((PROJECT_ROOT / "configs" / "vehicles" / f"{n}.yaml").read_text()) for n in ("uwv", "asv")}
+TERRAINS = {n: yaml.safe_load((data_root() / "terrains" / f"{n}.yaml").read_text()) for n in ("quick", "b", "e")}
+VEHICLES = {n: yaml.safe_load((data_root() / "configs" / "vehicles" / f"{n}.yaml").read_text()) for n in ("uwv", "asv")}
 EXPERIMENT = {"experiment": "fuzz", "terrains": ["quick"], "vehicles": ["uwv"], "planners": ["ndp"],
               "starts": [0], "seeds": [0], "output": "out", "overrides": {"cno.particles": 4}}
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point
 
 from neuroplan.config import ConfigError, load_defaults
-from neuroplan.geometry import (
+from neuroplan.world.geometry import (
     Cell,
     G_numpy,
     cells_for_waypoint,

@@ -14,9 +14,9 @@ from neuroplan.config import (
     resolve_case,
     vehicle_from_resolved,
 )
-from neuroplan.geometry import Cell
+from neuroplan.world.geometry import Cell
 from neuroplan.problems import HorizonProblem, ProblemData
-from neuroplan.procedure import cells_data
+from neuroplan.planners.procedure import cells_data
 from neuroplan.solvers.ipopt import IpoptSolver
 from neuroplan.vehicles import make_vehicle
 

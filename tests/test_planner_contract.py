@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from neuroplan import procedure
+from neuroplan.planners import procedure
 from neuroplan.config import (
     Experiment,
     load_terrain,
@@ -42,7 +42,7 @@ from neuroplan.config import (
     vehicle_from_resolved,
 )
 from neuroplan.problems import HorizonProblem
-from neuroplan.procedure import RunOutput, run_procedure
+from neuroplan.planners.procedure import RunOutput, run_procedure
 from neuroplan.results import (
     STEPS_COLUMNS,
     TRAJECTORY_COLUMNS,
@@ -51,9 +51,9 @@ from neuroplan.results import (
     to_plain,
     write_run_folder,
 )
-from neuroplan.runner import case_seed
+from neuroplan.config import case_seed
 from neuroplan.solvers import make_solver_factory
-from neuroplan.solvers.sampling import run_dsp
+from neuroplan.planners.dsp import run_dsp
 from neuroplan.vehicles import Vehicle, make_vehicle
 from neuroplan.verify import VerifyResult, verify_run
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from neuroplan.config import load_defaults, load_vehicle
-from neuroplan.geometry import Cell, G_numpy
+from neuroplan.world.geometry import Cell, G_numpy
 from neuroplan.problems import HorizonProblem, ProblemData
-from neuroplan.procedure import cells_data
+from neuroplan.planners.procedure import cells_data
 from neuroplan.vehicles import make_vehicle
 
 D = load_defaults()

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from neuroplan.config import Experiment, load_terrain, load_vehicle, resolve_case
-from neuroplan.procedure import run_procedure
+from neuroplan.planners.procedure import run_procedure
 from neuroplan.results import compute_metrics, write_run_folder
-from neuroplan.solvers.cno import SolveResult
+from neuroplan.solvers.base import SolveResult
 from neuroplan.verify import verify_run
 
 

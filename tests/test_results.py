@@ -11,7 +11,9 @@ import pandas as pd
 import pytest
 import yaml
 
-from neuroplan import results
+from neuroplan.config import terrain_from_resolved
+from neuroplan.results import io as results
+from neuroplan.results import metrics
 from neuroplan.config import Experiment, load_terrain, load_vehicle, resolve_case, run_id
 from neuroplan.results import (
     COMPLETE_MARKER,
@@ -278,8 +280,8 @@ def test_compute_metrics_on_a_simulated_run():
 
 def test_clearance_through_an_obstacle_is_negative():
     cfg = make_config("uwv")
-    terrain = results.terrain_from_resolved(cfg)
-    c = results.clearance_m(terrain, 0.2, np.array([[5.0, 1.5], [5.0, 2.5], [0.1, 4.0], [-1.0, 4.0]]))
+    terrain = terrain_from_resolved(cfg)
+    c = metrics.clearance_m(terrain, 0.2, np.array([[5.0, 1.5], [5.0, 2.5], [0.1, 4.0], [-1.0, 4.0]]))
     # centre of rect [4.5,5.5]x[1,2]; 0.5 m above it; 0.1 m from the wall; outside the box
     assert c == pytest.approx([-0.5 - 0.2, 0.5 - 0.2, 0.1 - 0.2, -1.0 - 0.2])
 

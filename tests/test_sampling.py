@@ -15,10 +15,10 @@ from neuroplan.config import (
     resolve_case,
     vehicle_from_resolved,
 )
-from neuroplan.geometry import Cell
+from neuroplan.world.geometry import Cell
 from neuroplan.problems import HorizonProblem, ProblemData
-from neuroplan.procedure import cells_data
-from neuroplan.solvers.sampling import CommandModel, horizon_cost, kinematic_rollout, run_dsp
+from neuroplan.planners.procedure import cells_data
+from neuroplan.planners.dsp import CommandModel, horizon_cost, kinematic_rollout, run_dsp
 from neuroplan.vehicles import make_vehicle
 
 

@@ -21,7 +21,7 @@ import yaml
 
 from neuroplan.config import ConfigError
 from neuroplan.results import is_complete
-from neuroplan.sweep import SWEEP_CSV, SWEEP_PNG, TIMING_COLUMNS, load_sweep, run_sweep
+from neuroplan.experiments.sweep import SWEEP_CSV, SWEEP_PNG, TIMING_COLUMNS, load_sweep, run_sweep
 
 GRID4 = {"dsp.n": [5, 7], "seeds": [0, 1]}
 
@@ -122,7 +122,7 @@ def test_sigkill_mid_sweep_then_resume(tmp_path):
     killed_dir, clean_dir = tmp_path / "killed", tmp_path / "clean"
     path = _write_sweep(killed_dir, grid, name="k8", tp=12.0)
     out = _out(killed_dir, "k8")
-    code = f"import sys; from neuroplan.sweep import run_sweep; sys.exit(run_sweep({str(path)!r}, jobs=2, quiet=True))"
+    code = f"import sys; from neuroplan.experiments.sweep import run_sweep; sys.exit(run_sweep({str(path)!r}, jobs=2, quiet=True))"
     env = {**os.environ, "NEUROPLAN_JIT": "0"}
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -169,7 +169,8 @@ def _sweep_cli(*args):
     from neuroplan import cli
 
     names = {c.name or c.callback.__name__ for c in cli.app.registered_commands}
-    module = ["neuroplan.cli", "sweep"] if "sweep" in names else ["neuroplan.sweep"]
+    assert "sweep" in names
+    module = ["neuroplan.cli", "sweep"]
     env = {**os.environ, "NEUROPLAN_JIT": "0"}
     return subprocess.run([sys.executable, "-m", *module, *map(str, args)], capture_output=True, text=True, env=env)
 
@@ -204,7 +205,7 @@ def test_bad_sweeps_name_the_key(tmp_path, grid, extra, key):
 
 
 def test_executor_options_are_checked(tmp_path, monkeypatch):
-    from neuroplan.executors import SerialExecutor, make_executor
+    from neuroplan.experiments.executors import SerialExecutor, make_executor
 
     path = _write_sweep(tmp_path, {"dsp.n": [5]}, name="opts")
     for kwargs, key in (({"executor": "threads"}, "--executor"), ({"scheduler": "tcp://localhost:1"}, "--scheduler"),

@@ -29,8 +29,8 @@ PLANNER_PREFERENCE = ("ndp", "dsp", "ipopt")
 @lru_cache(maxsize=64)
 def _routes_cached(key: str):
     from ..config import terrain_from_resolved, vehicle_from_resolved
-    from ..gridpath import plan_routes
     from ..vehicles import make_vehicle
+    from ..world.gridpath import plan_routes
 
     cfg = json.loads(key)
     terrain = terrain_from_resolved(cfg)

@@ -168,8 +168,8 @@ def terrain_command(ref: str, vehicle_ref: str, out) -> int:
     Bad input (terrain, vehicle, output path, start/goal in an inflated obstacle, no path)
     raises ConfigError before anything is written. Returns the exit code 0.
     """
-    from ..gridpath import plan_routes
     from ..vehicles import make_vehicle
+    from ..world.gridpath import plan_routes
 
     terrain = load_terrain(ref, base_dir=Path.cwd(), key="terrain")
     spec = load_vehicle(vehicle_ref, base_dir=Path.cwd(), key="--vehicle")

@@ -6,7 +6,8 @@
 
 from __future__ import annotations
 
-from .cno import CNO, SolveResult
+from .base import Solver, SolveResult
+from .cno import CNO
 
 
 class NDPSolver:
@@ -29,4 +30,4 @@ def make_solver_factory(resolved: dict):
     raise ValueError(f"planner {planner!r} has no horizon-problem solver (dsp runs its own loop)")
 
 
-__all__ = ["CNO", "SolveResult", "NDPSolver", "make_solver_factory"]
+__all__ = ["CNO", "SolveResult", "Solver", "NDPSolver", "make_solver_factory"]

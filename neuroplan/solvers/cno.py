@@ -20,29 +20,14 @@ Each model keeps its multipliers (lam, mu) from one run to the next (a warm dual
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..problems import HorizonProblem
+from .base import SolveResult
 from .neurodynamics import NeurodynamicModel
 
 FEAS_OFFSET = 1.0e6
-
-
-@dataclass
-class SolveResult:
-    x: np.ndarray  # (n,) best decision vector (normalised inputs)
-    f: float  # scaled objective of x
-    feasible: bool
-    violation: float
-    iterations: int
-    evaluations: int
-    neuronal_time: float
-    wall_time_s: float
-    timed_out: bool
-    trace: dict | None = field(default=None)  # transient states of the best model's last run
-    failure: str = ""  # why no usable point was found ('' if fine)
 
 
 def wavelet_sigma(phi: np.ndarray, a: float) -> np.ndarray:
@@ -63,7 +48,7 @@ class CNO:
         self.div_thr = float(c["diversity_threshold"])
         self.p_m = float(c["mutation_prob"])
         self.g_w, self.zeta = float(c["wavelet_g"]), float(c["wavelet_zeta"])
-        self.improve_tol = float(c.get("improve_tol", 1e-9))
+        self.improve_tol = float(c["improve_tol"])
 
     def fitness(self, f: np.ndarray, viol: np.ndarray) -> np.ndarray:
         """Feasibility-first fitness: f if feasible, else FEAS_OFFSET + violation.

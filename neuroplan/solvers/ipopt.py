@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from ..problems import HorizonProblem
-from .cno import SolveResult
+from .base import SolveResult
 
 
 class IpoptSolver:
@@ -43,7 +43,7 @@ class IpoptSolver:
     def __init__(self, problem: HorizonProblem, resolved: dict):
         self.problem = problem
         cfg = resolved["ipopt"]
-        self.multistart = int(cfg.get("multistart", 0))
+        self.multistart = int(cfg["multistart"])
         self.feas_tol = float(resolved["cno"]["feas_tol"])
         self.budget_s = float(cfg["budget_s"])
         P = problem

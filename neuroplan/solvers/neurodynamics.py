@@ -103,12 +103,12 @@ class NeurodynamicModel:
         self.dual_rate = float(cfg["dual_rate"])
         self.max_steps = int(cfg["max_steps"])
         self.tol = float(cfg["tol"])
-        self.max_halvings = min(int(cfg.get("max_halvings", 10)), 60)  # 2^-60: below rounding
-        self.nu_up = float(cfg.get("nu_up", 4.0))
+        self.max_halvings = min(int(cfg["max_halvings"]), 60)  # 2^-60: below rounding
+        self.nu_up = float(cfg["nu_up"])
         self.lm0 = 1e-2
         self.omega0 = 1e-2
         self.omega_shrink = 0.2
-        self.qp_iters = max(1, int(cfg.get("qp_iters", 3)))
+        self.qp_iters = max(1, int(cfg["qp_iters"]))
 
     # ------------------------------------------------------------------ pieces
     def merit(self, f, g, h, lam, mu):

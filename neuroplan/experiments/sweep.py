@@ -16,13 +16,13 @@ replaces the base experiment's list by the one value of the grid point (a value 
 itself a list is used as the list); the modified experiment is validated again through
 :func:`~neuroplan.config.experiment_from_dict` with the *base file* as its source, so names
 and relative paths still resolve against the base file's folder. Dotted keys are passed to
-:func:`~neuroplan.runner.expand_cases` as extra overrides. Every case of every grid point is
+:func:`~neuroplan.experiments.driver.expand_cases` as extra overrides. Every case of every grid point is
 resolved and validated before anything is written; an error found in a grid point names the
 sweep file and the grid key (``sweep.yaml: grid.cno.partcles: unknown key at ...``).
 
 Output, in ``<base output>/<sweep experiment>/``:
 
-* one run folder per case (``runner.run_case``: keyed by the hash of its resolved config,
+* one run folder per case (``driver.run_case``: keyed by the hash of its resolved config,
   whose ``experiment`` is the sweep's name; written atomically);
 * ``metrics.csv`` (every complete run folder there, as for ``neuroplan run``);
 * ``sweep.csv``: one row per case of the sweep in grid order: ``run_id``, one column per grid
@@ -32,14 +32,11 @@ Output, in ``<base output>/<sweep experiment>/``:
   markers are the mean (success) and median (solve time) over seeds, bars the min–max over
   seeds, faint dots the single seeds.
 
-Execution goes through a ``concurrent.futures.Executor`` from
-:func:`neuroplan.executors.make_executor` (process | serial | dask), with at most as many
-cases submitted as the executor has workers, so a Ctrl-C never has a queue to drain: the
-first Ctrl-C lets the running cases finish and starts nothing new, a second one abandons
-them (their temp folders are removed on the next start). Workers receive the resolved case
-dict only. A case whose run folder is complete is skipped unless ``force``. Hidden temp
+Execution is :func:`neuroplan.experiments.driver.execute_cases`, the loop ``neuroplan run``
+uses too (process | serial | dask executors; Ctrl-C once lets running cases finish, twice
+abandons them). A case whose run folder is complete is skipped unless ``force``. Hidden temp
 entries (``.name.tmp-PID``, ``.name.old-PID``) whose writer process is gone are removed at
-start; readers ignore them anyway. Each case's generator is ``runner.case_seed`` (from the
+start; readers ignore them anyway. Each case's generator is ``config.case_seed`` (from the
 seed and the case's config hash), so results do not depend on executor, worker count or
 order.
 
@@ -50,7 +47,6 @@ missed its goal; 2 bad input (:class:`~neuroplan.config.ConfigError`, nothing wr
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import io
 import itertools
 import json
@@ -59,16 +55,12 @@ import os
 import re
 import reprlib
 import shutil
-import signal
 import sys
-import threading
-import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
-from .config import (
+from ..config import (
     ConfigError,
     Experiment,
     as_mapping,
@@ -192,7 +184,7 @@ def _frozen(v: Any) -> str:
 
 
 def _resolve_all(exp: Experiment, overrides: dict, defaults: dict) -> list[dict]:
-    """The cases of ``exp`` in ``runner.expand_cases`` order, without re-planning routes."""
+    """The cases of ``exp`` in ``driver.expand_cases`` order, without re-planning routes."""
     cases = []
     for terrain in exp.terrains:
         starts = exp.starts if exp.starts is not None else tuple(range(len(terrain.starts)))
@@ -207,7 +199,7 @@ def _resolve_all(exp: Experiment, overrides: dict, defaults: dict) -> list[dict]
 def sweep_cases(s: Sweep) -> list[tuple[dict, dict]]:
     """``(grid point, resolved case)`` for every case of the sweep, in grid order, all
     validated (ConfigError otherwise); two grid points giving the same case are refused."""
-    from .runner import expand_cases
+    from .driver import expand_cases
 
     defaults = load_defaults()
     experiments: dict[str, Experiment] = {}
@@ -295,7 +287,7 @@ def _cell(v: Any) -> Any:
 
 
 def _read_metrics(run_dir: Path) -> dict | None:
-    from .results import METRICS_FILE, is_complete
+    from ..results import METRICS_FILE, is_complete
 
     if not is_complete(run_dir):
         return None
@@ -310,7 +302,7 @@ def aggregate(out: str | os.PathLike, keys: list[str], pairs: list[tuple[dict, d
     """Write ``out/sweep.csv`` (one row per case, grid order) atomically; returns the frame."""
     import pandas as pd
 
-    from .results import atomic_write_text, format_float
+    from ..results import atomic_write_text, format_float
 
     out = Path(out)
     rows = []
@@ -351,7 +343,7 @@ def plot_sweep(df, grid: dict, path: str | os.PathLike, title: str = "") -> Path
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .results import atomic_write_bytes
+    from ..results import atomic_write_bytes
 
     keys = list(grid) or ["(base)"]
     fig = Figure(figsize=(max(4.0, 3.4 * len(keys)), 5.6), layout="constrained")
@@ -424,33 +416,6 @@ def print_sweep_summary(df, grid: dict, title: str) -> None:
 
 
 # ----------------------------------------------------------------------------- running
-class _Interrupt:
-    """SIGINT while a sweep runs: first press sets ``count`` (running cases finish, nothing
-    new starts), the second raises ``KeyboardInterrupt`` (running cases are abandoned)."""
-
-    def __init__(self, say):
-        self.count = 0
-        self._say = say
-        self._old = None
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def __exit__(self, *exc):
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
-        return False
-
-    def _handle(self, signum, frame):
-        self.count += 1
-        if self.count == 1:
-            self._say("interrupted: letting running cases finish, starting no new ones (Ctrl-C again to abandon them)")
-        else:
-            raise KeyboardInterrupt
-
-
 def run_sweep(path: str | os.PathLike, executor: str = "process", jobs: int | None = None,
               scheduler: str | None = None, dask_local: int | None = None, force: bool = False,
               quiet: bool = False) -> int:
@@ -460,98 +425,17 @@ def run_sweep(path: str | os.PathLike, executor: str = "process", jobs: int | No
     Bad input (sweep, base experiment, grid values, executor options) raises ConfigError
     before anything is written.
     """
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    from .executors import abandon, check_executor, executor_workers, make_executor
-    from .results import is_complete, rebuild_metrics_csv
-    from .runner import _succeeded, check_output, run_case
+    from ..results import rebuild_metrics_csv
+    from .driver import EXIT_INTERRUPTED, _succeeded, check_output, execute_cases
+    from .executors import check_executor
 
     s = read_sweep(path)
     pairs = sweep_cases(s)
     check_executor(executor, jobs, scheduler, dask_local)
-    out = Path(s.base.output) / s.name
-    todo = [(p, c) for p, c in pairs if force or not is_complete(out / run_id(c))]
-    skipped = len(pairs) - len(todo)
-    ex = make_executor(executor, jobs, scheduler, dask_local) if todo else None
-    failures: list[str] = []
-    interrupted = abandoned = False
-    try:
-        out = check_output(s.base)
-        clean_stale_temp(out)
-        columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-                   TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
-        with Progress(*columns, disable=quiet) as bar:
-            def say(msg: str) -> None:
-                if quiet:
-                    print(f"neuroplan: {msg}", file=sys.stderr)
-                else:
-                    bar.console.print(f"neuroplan: {msg}")
-
-            task = bar.add_task(s.name, total=len(todo), info="")
-            state = {"running": 0, "failed": 0}
-
-            def show() -> None:
-                info = f"running {state['running']}, failed {state['failed']}"
-                bar.update(task, info=info + (f", {skipped} already complete" if skipped else ""))
-
-            show()
-            if ex is not None:
-                queue = deque(todo)
-                pending: dict[cf.Future, str] = {}
-                in_submit = False
-                with _Interrupt(say) as stop:
-                    try:
-                        t_workers, capacity = 0.0, 1
-                        while queue or pending:
-                            if time.monotonic() - t_workers > 2.0:  # a Dask cluster may grow or shrink
-                                capacity, t_workers = executor_workers(ex), time.monotonic()
-                            while queue and len(pending) < capacity and not stop.count:
-                                _, case = queue.popleft()
-                                state["running"] = len(pending) + 1
-                                show()
-                                in_submit = True  # (a serial executor runs the case right here)
-                                try:
-                                    pending[ex.submit(run_case, case, str(out))] = run_id(case)
-                                except cf.BrokenExecutor as exc:  # a worker died (out of memory?)
-                                    lost = [case, *(c for _, c in queue)]
-                                    queue.clear()
-                                    failures.extend(f"{run_id(c)}: not run: {type(exc).__name__}: {exc}" for c in lost)
-                                    state["failed"] += len(lost)
-                                    bar.advance(task, len(lost))
-                                in_submit = False
-                            if stop.count:
-                                queue.clear()
-                                interrupted = True
-                            state["running"] = sum(not f.done() for f in pending)
-                            show()
-                            if not pending:
-                                break
-                            done, _ = cf.wait(list(pending), timeout=0.5, return_when=cf.FIRST_COMPLETED)
-                            for f in done:
-                                rid = pending.pop(f)
-                                exc = f.exception()
-                                # a case that raised but whose folder is complete anyway was
-                                # written first by another writer (e.g. a killed sweep's worker)
-                                if exc is not None and (force or not is_complete(out / rid)):
-                                    failures.append(f"{rid}: {type(exc).__name__}: {exc}")
-                                    state["failed"] += 1
-                                bar.advance(task)
-                            state["running"] = sum(not f.done() for f in pending)
-                    except KeyboardInterrupt:
-                        interrupted = abandoned = True
-                        say(f"abandoning {sum(not f.done() for f in pending) + in_submit} running case(s)")
-                        abandon(ex)
-            show()
-    finally:
-        if ex is not None and not abandoned:
-            ex.shutdown(wait=True)
+    out = check_output(s.base)
+    clean_stale_temp(out)
+    run = execute_cases([c for _, c in pairs], out, executor, jobs, scheduler, dask_local, force=force,
+                        quiet=quiet, label=s.name)
     if out.is_dir():
         rebuild_metrics_csv(out)
         df = aggregate(out, list(s.grid), pairs)
@@ -561,39 +445,10 @@ def run_sweep(path: str | os.PathLike, executor: str = "process", jobs: int | No
             print(f"neuroplan: warning: {out / SWEEP_PNG} not drawn: {type(exc).__name__}: {exc}", file=sys.stderr)
         if not quiet:
             print_sweep_summary(df, s.grid, f"{out} ({len(pairs)} cases)")
-    for f in failures:
+    for f in run.failures:
         print(f"neuroplan: case failed: {f}", file=sys.stderr)
-    if interrupted:
+    if run.interrupted:
         print(f"neuroplan: sweep interrupted; run it again to finish it ({out})", file=sys.stderr)
         return EXIT_INTERRUPTED
     missed = [run_id(c) for _, c in pairs if not _succeeded(out / run_id(c))]
-    return 1 if (missed or failures) else 0
-
-
-# ----------------------------------------------------------------------------- command line
-def main() -> None:
-    """``python -m neuroplan.sweep SWEEP.yaml [options]``: the same as ``neuroplan sweep``."""
-    import typer
-
-    def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML (SPEC §9)"),
-              executor: str = typer.Option("process", "--executor", help="process | serial | dask"),
-              jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="parallel cases (default: all cores)"),
-              scheduler: Optional[str] = typer.Option(None, "--scheduler", help="existing Dask cluster, tcp://HOST:PORT"),
-              dask_local: Optional[int] = typer.Option(None, "--dask-local", help="local Dask cluster of N workers"),
-              force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete")) -> None:
-        """Run a sweep: a base experiment times a grid of overrides."""
-        try:
-            code = run_sweep(sweep_file, executor=executor, jobs=jobs, scheduler=scheduler, dask_local=dask_local,
-                             force=force)
-        except ConfigError as exc:
-            print(f"neuroplan: {exc}", file=sys.stderr)
-            raise typer.Exit(2) from None
-        raise typer.Exit(code)
-
-    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
-    app.command()(sweep)
-    app()
-
-
-if __name__ == "__main__":
-    main()
+    return 1 if (missed or run.failures) else 0

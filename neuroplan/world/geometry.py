@@ -33,7 +33,7 @@ import shapely
 from scipy.special import logsumexp
 from shapely.geometry import Polygon
 
-from .config import ConfigError
+from ..config import ConfigError
 
 #: shapely's default number of segments per quarter circle in ``buffer``
 QUAD_SEGS = 16

@@ -76,10 +76,10 @@ import pandas as pd
 import shapely
 
 from ..config import terrain_from_resolved, vehicle_from_resolved
-from ..geometry import GEOM_TOL, cells_for_waypoint, segment_visible
-from ..gridpath import plan_route
-from ..procedure import RunOutput, StepRecord, success
 from ..vehicles import Vehicle, make_vehicle
+from ..world.geometry import GEOM_TOL, cells_for_waypoint, segment_visible
+from ..world.gridpath import plan_route
+from .common import RunOutput, StepRecord, success
 
 #: relaxation (m) of corridor-cell containment; cells keep the clearance c >= footprint from
 #: obstacles, and the footprint test below stays strict

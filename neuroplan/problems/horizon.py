@@ -33,19 +33,15 @@ of the navigation function of (4) (not a sum of squares).
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
-import shutil
-import subprocess
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from .vehicles.base import Vehicle
+from ..vehicles.base import Vehicle
+from .codegen import FAST_FLAGS, compiled, gcc_available
 
 #: padding for unused facets / cells of the free-space description
 _PAD = 1.0e3
@@ -78,8 +74,8 @@ class HorizonProblem:
         self.n = self.m * self.K
         # NEUROPLAN_JIT=0 forces interpreted functions (the test suite sets it: a cold
         # compile costs minutes on a fresh machine); results agree to rounding
-        self.jit = (bool(self.cfg.get("jit", False)) and os.environ.get("NEUROPLAN_JIT", "1") != "0"
-                    and shutil.which("gcc") is not None)
+        self.jit = (bool(self.cfg["jit"]) and os.environ.get("NEUROPLAN_JIT", "1") != "0"
+                    and gcc_available())
         self._build()
 
     # ------------------------------------------------------------------ parameters
@@ -128,7 +124,7 @@ class HorizonProblem:
         s = V.nu_scale
         Q, R, P, xi = c["Q"], c["R"], c["P"], c["xi"]
         h = V.h
-        bm = float(c.get("bound_margin", 0.0))
+        bm = float(c["bound_margin"])
 
         z = [z0[i] for i in range(nx)]
         res = []  # Gauss-Newton residuals
@@ -289,77 +285,3 @@ def _smax(a: list, beta: float):
     v = ca.vertcat(*a)
     mx = ca.mmax(v)
     return mx + ca.log(ca.sum1(ca.exp(beta * (v - mx)))) / beta
-
-
-#: gcc flags of the hot functions (derivatives and merit trials): -O3 with the host's
-#: instruction set is 2-3x faster than -O1 here (0.33 against 0.74-1.07 ms for the
-#: derivatives of 10 UWV candidates) at about 40 s of one-off compile time; the cache key
-#: includes the CPU. -ffp-contract=off forbids fused multiply-adds, so the compiled
-#: functions give bitwise the same numbers as CasADi's interpreter and as a plain -O1
-#: build on any x86-64 machine (checked on this one): results do not depend on the CPU.
-FAST_FLAGS = ("-O3", "-march=native", "-ffp-contract=off")
-#: above this much generated C (K = 20: 4 MB UWV, 9 MB ASV; K = 40: 15 MB UWV), -O3 costs minutes and
-#: gigabytes of compiler memory, so such functions are compiled with these flags instead
-LARGE_SOURCE_BYTES = 12_000_000
-LARGE_FLAGS = ("-O1", "-march=native", "-ffp-contract=off")
-#: above this, not even -O1 pays: the ASV's K = 40 derivatives (33 MB of C) took gcc -O1
-#: 20 GB of memory, and at -O0 (67 s, 6.8 GB) ran slower than CasADi's interpreter (35
-#: against 23 ms for 10 candidates), so such functions stay interpreted
-HUGE_SOURCE_BYTES = 20_000_000
-
-
-def _cpu_id() -> str:
-    """Identity of the host CPU (for code compiled with -march=native)."""
-    import platform
-    ident = platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("model name", "flags")):
-                ident += line
-                if line.startswith("flags"):
-                    break
-    except OSError:
-        pass
-    return ident
-
-
-def cache_dir() -> Path:
-    """Where compiled problem functions are kept (NEUROPLAN_CACHE or ~/.cache/neuroplan)."""
-    return Path(os.environ.get("NEUROPLAN_CACHE", Path.home() / ".cache" / "neuroplan"))
-
-
-def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
-    """The same function compiled to C by CasADi's code generator and gcc, cached on disk.
-
-    The shared library is keyed by a hash of the generated source, so a change of model,
-    weights, flags, CasADi version (or, with -march=native, CPU) compiles anew; compilation
-    happens once per machine (with FAST_FLAGS about 40 s for the derivatives of a K = 20
-    problem, a few seconds for fgh) and is written atomically, so parallel workers may race
-    safely. Falls back to the interpreted function if compilation fails.
-    """
-    name = fn.name()
-    with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(fn)
-        cg.generate(tmp + os.sep)
-        src = Path(tmp, f"{name}.c").read_bytes()
-        if len(src) > HUGE_SOURCE_BYTES:
-            return fn
-        if flags == FAST_FLAGS and len(src) > LARGE_SOURCE_BYTES:
-            flags = LARGE_FLAGS
-        tag = " ".join(flags) + ca.__version__ + (_cpu_id() if any("native" in f for f in flags) else "")
-        key = hashlib.sha256(src + tag.encode()).hexdigest()[:16]
-        d = cache_dir()
-        so = d / f"{name}-{key}.so"
-        if not so.exists():
-            try:
-                d.mkdir(parents=True, exist_ok=True)
-                out = Path(tmp, f"{name}.so")
-                subprocess.run(["gcc", *flags, "-shared", "-fPIC", str(Path(tmp, f"{name}.c")), "-o", str(out), "-lm"],
-                               check=True, capture_output=True, timeout=600)
-                part = so.with_suffix(f".so.part{os.getpid()}")
-                shutil.copyfile(out, part)
-                os.replace(part, so)
-            except (OSError, subprocess.SubprocessError):
-                return fn
-    return ca.external(name, str(so))

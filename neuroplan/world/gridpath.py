@@ -40,7 +40,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from .config import ConfigError, Terrain
+from ..config import ConfigError, Terrain
 from .geometry import (
     Cell,
     corridors,

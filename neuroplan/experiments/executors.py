@@ -38,7 +38,7 @@ import signal
 import threading
 import time
 
-from .config import ConfigError
+from ..config import ConfigError
 
 #: backends of :func:`make_executor`
 KINDS = ("process", "serial", "dask")
