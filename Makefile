@@ -20,6 +20,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check neuroplan tests
+	$(BIN)/lint-imports pyproject.toml --no-logo
 
 terrains: $(STAMP)
 	@mkdir -p results/terrains
@@ -29,20 +30,22 @@ terrains: $(STAMP)
 	@echo "terrain figures in results/terrains/"
 
 # The main job: the paper's experiment (configs/paper.yaml) recomputed on all cores (about
-# 20 min on 2 cores), every NDP run verified, then Figs. 1-10 and Table I redrawn from the
-# saved run folders. DSP runs that miss the goal make `run` exit 1; that is a result.
+# 4 min on 2 cores), every run verified (DSP's bound violations and missed goals are results,
+# reported; a crash, a missing case or a failed check stops it), then Figs. 1-10 and Table I
+# redrawn from the saved run folders.
 reproduce: $(STAMP)
-	$(BIN)/neuroplan run configs/paper.yaml --force --prune; rc=$$?; [ $$rc -le 1 ] || exit $$rc
-	$(BIN)/neuroplan verify results/paper/*-ndp-*
+	$(BIN)/neuroplan run configs/paper.yaml --force --prune
+	$(BIN)/neuroplan verify results/paper
 	$(BIN)/neuroplan plot results/paper
 	@echo "figures: results/paper/figures/ (fig01.png ... fig10.png, table1.csv)"
 
 # CI's check that the pipeline reproduces: a reduced paper experiment (terrains a and d,
-# both vehicles, start 0, NDP and DSP), every NDP run verified, all ten figures drawn.
+# both vehicles, start 0, NDP and DSP), every run verified, all ten figures drawn (the
+# terrains and starts the reduced grid leaves out are noted in Figs. 5 and 10).
 reproduce-ci: $(STAMP)
-	$(BIN)/neuroplan run configs/paper-ci.yaml --force --prune; rc=$$?; [ $$rc -le 1 ] || exit $$rc
-	$(BIN)/neuroplan verify results/paper-ci/*-ndp-*
-	$(BIN)/neuroplan plot results/paper-ci
+	$(BIN)/neuroplan run configs/paper-ci.yaml --force --prune
+	$(BIN)/neuroplan verify results/paper-ci
+	$(BIN)/neuroplan plot results/paper-ci --allow-missing
 	@echo "figures: results/paper-ci/figures/"
 
 # Performance (issue #7): CNO against warm-started IPOPT, 10-start IPOPT and SLSQP on the

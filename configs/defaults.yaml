@@ -32,7 +32,6 @@ neuro:
   max_halvings: 10             # step control: Euler step halvings before a model stays put
   nu_up: 4.0                   # Levenberg-Marquardt growth after a shortened step
   tol: 1.0e-6                  # stop when ||x_dot||_inf (scaled) falls below this
-  record: true                 # record transient neuronal states of chosen solves
 cno:
   particles: 10                # M
   max_iterations: 10           # k_max

@@ -1,7 +1,10 @@
 """The ``neuroplan`` command line (typer). Thin: parse, call one function, report, exit.
 
-Exit codes (SPEC §9): 0 success; 1 a run missed its goal or a check failed; 2 bad input,
-reported as one line ``FILE: KEY: problem`` on stderr with nothing written.
+Exit codes (SPEC §9, revision 2): 0 every case ran (a missed goal, or DSP breaking a bound,
+is a result, shown in the summary); 1 a case crashed or is missing (named on stderr, its
+traceback kept in its folder), with ``--strict`` a case missed its goal, ``verify`` found
+a failure, or ``plot`` lacks runs for a figure; 2 bad input, reported as one line
+``FILE: KEY: problem`` on stderr with nothing written; 130 interrupted.
 """
 
 from __future__ import annotations
@@ -54,11 +57,13 @@ def run(experiment: Path = typer.Argument(..., help="experiment YAML (SPEC §9)"
         jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="parallel cases (default: all cores)"),
         force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete"),
         prune: bool = typer.Option(False, "--prune", help="remove run folders of the output folder that are not "
-                                   "cases of this experiment (e.g. from older settings)")) -> None:
+                                   "cases of this experiment (e.g. from older settings)"),
+        strict: bool = typer.Option(False, "--strict", help="exit 1 when a case misses its goal"),
+        executor: str = typer.Option("process", "--executor", help="process | serial | dask")) -> None:
     """Run every case of an experiment grid and write its run folders and metrics.csv."""
     from .experiments.driver import run_experiment
     try:
-        code = run_experiment(experiment, jobs=jobs, force=force, prune=prune)
+        code = run_experiment(experiment, jobs=jobs, force=force, prune=prune, strict=strict, executor=executor)
     except ConfigError as exc:
         _fail(exc)
     raise typer.Exit(code)
@@ -70,12 +75,13 @@ def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experi
           jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="process workers (default: all cores)"),
           scheduler: Optional[str] = typer.Option(None, "--scheduler", help="dask scheduler address tcp://HOST:PORT"),
           dask_local: Optional[int] = typer.Option(None, "--dask-local", help="start a local Dask cluster of N workers"),
-          force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete")) -> None:
+          force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete"),
+          strict: bool = typer.Option(False, "--strict", help="exit 1 when a case misses its goal")) -> None:
     """Run a sweep: every combination of the grid, resumable, on a process pool or a Dask cluster."""
     from .experiments.sweep import run_sweep
     try:
         code = run_sweep(sweep_file, executor=executor, jobs=jobs, scheduler=scheduler, dask_local=dask_local,
-                         force=force)
+                         force=force, strict=strict)
     except ConfigError as exc:
         _fail(exc)
     except KeyboardInterrupt:  # outside the cases (validation, aggregation)
@@ -84,16 +90,24 @@ def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experi
 
 
 @app.command()
-def plot(exp_dir: Path = typer.Argument(..., help="experiment folder, e.g. results/paper")) -> None:
-    """Redraw Figs. 1-10 and Table I from saved run folders alone (no re-planning)."""
+def plot(exp_dir: Path = typer.Argument(..., help="experiment folder, e.g. results/paper"),
+         allow_missing: bool = typer.Option(False, "--allow-missing", help="exit 0 even when a figure lacks "
+                                            "runs it should show (e.g. a reduced grid); they are noted in the figure")) -> None:
+    """Redraw Figs. 1-10 and Table I from saved run folders alone (no re-planning).
+
+    Exit 1 when a figure lacks runs it should show (named on stderr), unless --allow-missing.
+    """
     from .plots.figures import plot_experiment
+    missing: list[str] = []
     try:
-        paths = plot_experiment(exp_dir)
+        paths = plot_experiment(exp_dir, missing)
     except ConfigError as exc:
         _fail(exc)
     for p in paths:
         print(p)
-    raise typer.Exit(0)
+    for m in missing:
+        print(f"neuroplan: {'note' if allow_missing else 'error'}: {m}", file=sys.stderr)
+    raise typer.Exit(1 if missing and not allow_missing else 0)
 
 
 @app.command()

@@ -26,10 +26,16 @@ terrain and the vehicle model and checks:
 (d) **arrival** — the SPEC §3 success test on the final row: ‖p − p_d‖ ≤
     procedure.success_pos, |wrap(ψ − ψ_d)| ≤ procedure.success_psi and every |ν_j| ≤
     procedure.rest_frac · nu_scale_j.
+(e) **honesty** — what the run folder's metrics.json reports (success, the two bound
+    ratios, the smallest clearance) agrees with the values recomputed here.
+
+Verdict (SPEC §5, revision 2): a run *fails* if it breaks the dynamics, collides, reports
+dishonest metrics, or (planners ndp and ipopt, which promise the bounds) breaks a bound. A
+missed goal, and DSP's bound violations, are results: shown in the table, not failures.
 
 Velocity bounds are checked at the rows (the sub-step samples, where (4c) is imposed), not
 at the fine points in between.  :func:`verify_command` prints one table row per run and
-returns 1 if any run fails any check, else 0; a path that is not a run or experiment
+returns 1 if any run fails (see the verdict above), else 0; a path that is not a run or experiment
 folder raises :class:`~neuroplan.config.ConfigError` (the CLI exits 2).
 """
 
@@ -84,6 +90,8 @@ class VerifyResult:
     final_heading_error_rad: float = float("nan")
     final_rest_ratio: float = float("nan")  # max |nu_j| / nu_scale_j on the final row
     arrived: bool = False
+    # (e) honesty: the run folder's metrics.json agrees with the recomputed values
+    honest: bool = False
     messages: list[str] = field(default_factory=list)
 
     @property
@@ -92,15 +100,20 @@ class VerifyResult:
 
     @property
     def ok(self) -> bool:
-        return self.dynamics_ok and self.collisions_ok and self.bounds_ok and self.arrived
+        """SPEC §5 (revision 2): a run fails if it collides, breaks the dynamics, reports
+        metrics that disagree with the recomputed ones, or (ndp, ipopt) breaks a bound. A
+        missed goal, or DSP's bound violations truthfully reported, are results."""
+        return self.dynamics_ok and self.collisions_ok and self.bounds_ok and self.honest
 
     @property
     def verdict(self) -> str:
         failed = [name for name, good in (("dynamics", self.dynamics_ok), ("collisions", self.collisions_ok),
-                                          ("bounds", self.bounds_ok), ("arrival", self.arrived)) if not good]
+                                          ("bounds", self.bounds_ok), ("honesty", self.honest)) if not good]
         if failed:
             return "FAIL(" + ",".join(failed) + ")"
-        return "PASS(bounds reported)" if self.bounds_status == "reported" else "PASS"
+        notes = [n for n, on in (("bounds reported", self.bounds_status == "reported"),
+                                 ("goal missed", not self.arrived)) if on]
+        return "PASS(" + ", ".join(notes) + ")" if notes else "PASS"
 
 
 # ============================================================================ checks
@@ -284,7 +297,35 @@ def verify_run(run: str | os.PathLike | Run) -> VerifyResult:
                             f"(<= {proc['success_pos']:g}), heading error {res.final_heading_error_rad:.3g} rad "
                             f"(<= {proc['success_psi']:g}), speed {res.final_rest_ratio:.3g} of bound "
                             f"(<= {proc['rest_frac']:g})")
+
+    # (e) honesty -------------------------------------------------------------------
+    res.honest = _check_honesty(run.metrics, res)
     return res
+
+
+#: relative tolerance of the honesty check on reported ratios (both sides compute them in
+#: double precision from the same rows; they differ only by rounding)
+HONESTY_RTOL = 1e-9
+#: absolute tolerance (m) on the reported clearance: the run's and the verifier's fine
+#: integrations sample the same instants but may differ by rounding
+HONESTY_CLEARANCE_M = 1e-6
+
+
+def _check_honesty(metrics: dict, res: VerifyResult) -> bool:
+    """Whether the reported metrics (success, bound ratios, clearance) agree with ``res``."""
+    bad = []
+    if bool(metrics.get("success")) != res.arrived:
+        bad.append(f"success reported {metrics.get('success')}, recomputed {res.arrived}")
+    for key, mine in (("max_input_ratio", res.max_input_ratio), ("max_velocity_ratio", res.max_velocity_ratio)):
+        theirs = metrics.get(key)
+        if theirs is None or not (math.isfinite(mine) and abs(float(theirs) - mine) <= HONESTY_RTOL * max(1.0, abs(mine))):
+            bad.append(f"{key} reported {theirs}, recomputed {mine:.9g}")
+    theirs = metrics.get("min_clearance_m")
+    if theirs is None or not abs(float(theirs) - res.min_clearance_m) <= HONESTY_CLEARANCE_M:
+        bad.append(f"min_clearance_m reported {theirs}, recomputed {res.min_clearance_m:.9g}")
+    for b in bad:
+        res.messages.append(f"honesty: {b}")
+    return not bad
 
 
 # ============================================================================ command
@@ -341,5 +382,8 @@ def verify_command(paths: list[Path]) -> int:
         for m in r.messages:
             print(f"{r.run_id}: {m}")
     n_bad = sum(not r.ok for r in results)
-    print(f"{len(results)} run(s) verified, {n_bad} failed")
+    n_missed = sum(not r.arrived for r in results)
+    n_reported = sum(r.bounds_status == "reported" for r in results)
+    print(f"{len(results)} run(s) verified, {n_bad} failed; results: {n_missed} missed the goal, "
+          f"{n_reported} broke bounds (reported, dsp)")
     return 1 if n_bad else 0

@@ -248,7 +248,8 @@ def test_final_row_off_goal_fails_arrival(tmp_path, good_uwv):
     cfg = json.loads(json.dumps(cfg))
     cfg["terrain"]["goal"][0] += 0.06
     r = verify_run(write(tmp_path, "short", cfg, traj))
-    assert not r.arrived and not r.ok
+    assert not r.arrived and r.ok  # a missed goal is a result, not a failure (SPEC §5 rev. 2)
+    assert r.verdict == "PASS(goal missed)"
     assert r.final_position_error_m == pytest.approx(0.06)
     assert r.dynamics_ok and r.collisions_ok and r.bounds_status == "pass"
     # moving at the end fails arrival too
@@ -256,6 +257,21 @@ def test_final_row_off_goal_fails_arrival(tmp_path, good_uwv):
     traj2 = simulate(make_config("uwv"), uwv_taus()[:-25])  # stop in the middle of braking
     r2 = verify_run(write(tmp_path, "moving", with_goal_at_end(cfg2, traj2), traj2))
     assert not r2.arrived and r2.final_rest_ratio > 0.01
+
+
+def test_dishonest_metrics_fail(tmp_path, good_uwv):
+    """What metrics.json reports must agree with the recomputed values."""
+    cfg, traj = good_uwv
+    for key, value in (("max_input_ratio", 0.4), ("success", False), ("min_clearance_m", 1.0),
+                       ("max_velocity_ratio", 0.9)):
+        rd = write(tmp_path, f"liar-{key}", cfg, traj)
+        mpath = rd / "metrics.json"
+        m = json.loads(mpath.read_text())
+        m[key] = value
+        mpath.write_text(json.dumps(m))
+        r = verify_run(rd)
+        assert not r.honest and not r.ok and r.verdict == "FAIL(honesty)", key
+        assert any(msg.startswith(f"honesty: {key}") for msg in r.messages)
 
 
 # ----------------------------------------------------------------------------- command

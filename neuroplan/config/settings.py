@@ -67,7 +67,6 @@ class NeuroSettings:
     max_halvings: int
     nu_up: float
     tol: float
-    record: bool
 
 
 @dataclass(frozen=True)

@@ -53,13 +53,47 @@ def expand_cases(exp: Experiment, extra_overrides: dict | None = None) -> list[d
     return cases
 
 
+#: a test hook: a case whose run id contains this environment variable's value crashes
+CRASH_ENV = "NEUROPLAN_CRASH_CASE"
+#: the file a crashed case leaves in its (incomplete) run folder
+TRACEBACK_FILE = "traceback.txt"
+
+
 def run_case(resolved: dict, out_dir: str, progress_queue=None) -> dict:
-    """Run one case and write its run folder; returns its metrics (worker entry point)."""
+    """Run one case and write its run folder; returns its metrics (worker entry point).
+
+    A case that raises leaves ``<run_id>/traceback.txt`` (and its resolved config.yaml) in an
+    incomplete run folder, which every reader ignores and a rerun replaces, then re-raises.
+    """
+    try:
+        return _run_case(resolved, out_dir, progress_queue)
+    except Exception:
+        _keep_traceback(Path(out_dir) / run_id(resolved), resolved)
+        raise
+
+
+def _keep_traceback(run_dir: Path, resolved: dict) -> None:
+    import traceback
+
+    import yaml
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / TRACEBACK_FILE).write_text(traceback.format_exc())
+        if not (run_dir / "config.yaml").exists():
+            (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    except OSError:
+        pass
+
+
+def _run_case(resolved: dict, out_dir: str, progress_queue=None) -> dict:
     from ..planners import run_planner
 
     rng = np.random.default_rng(case_seed(resolved))
     rid = run_id(resolved)
     t0 = time.perf_counter()
+    crash = os.environ.get(CRASH_ENV)
+    if crash and crash in rid:
+        raise RuntimeError(f"crash requested by {CRASH_ENV}={crash} (test hook)")
 
     def progress(t, waypoint, solve_time_s):
         if progress_queue is not None:
@@ -277,9 +311,33 @@ def execute_cases(cases: list[dict], out: Path, executor: str = "process", jobs:
     return result
 
 
+def outcome_code(out: Path, cases: list[dict], run: Execution, strict: bool = False) -> int:
+    """The exit code of a run or sweep (SPEC §9, revision 2), naming on stderr every case that
+    crashed, is missing, or (``strict``) missed its goal: 0 every case ran; 1 a case crashed
+    or is missing, or with ``strict`` missed its goal; 130 interrupted."""
+    for f in run.failures:
+        print(f"neuroplan: case crashed: {f} (traceback in {out / f.split(':', 1)[0] / TRACEBACK_FILE})",
+              file=sys.stderr)
+    if run.interrupted:
+        print(f"neuroplan: interrupted; run it again to finish it ({out})", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    crashed = {f.split(":", 1)[0] for f in run.failures}
+    missing = [run_id(c) for c in cases if run_id(c) not in crashed and not is_complete(out / run_id(c))]
+    for rid in missing:
+        print(f"neuroplan: case missing: {rid} (no complete run folder in {out})", file=sys.stderr)
+    missed = [run_id(c) for c in cases if is_complete(out / run_id(c)) and not _succeeded(out / run_id(c))]
+    if missed:
+        print(f"neuroplan: {len(missed)} case(s) missed the goal (a result{'; --strict: failing' if strict else ''}): "
+              + ", ".join(missed), file=sys.stderr)
+    return 1 if (crashed or missing or (strict and missed)) else 0
+
+
 def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bool = False,
-                   prune: bool = False, executor: str = "process") -> int:
+                   prune: bool = False, executor: str = "process", strict: bool = False) -> int:
+    from .executors import check_executor
+
     exp = load_experiment(path)
+    check_executor(executor, jobs, None, None)
     cases = expand_cases(exp)
     out = check_output(exp)
     run = execute_cases(cases, out, executor, jobs, force=force, quiet=quiet, label=exp.name)
@@ -295,13 +353,7 @@ def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bo
               file=sys.stderr)
     rebuild_metrics_csv(out)
     print_summary(out, cases)
-    for f in run.failures:
-        print(f"neuroplan: case failed: {f}")
-    if run.interrupted:
-        print(f"neuroplan: interrupted; run it again to finish it ({out})", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    missed = [run_id(c) for c in cases if not _succeeded(out / run_id(c))]
-    return 1 if (missed or run.failures) else 0
+    return outcome_code(out, cases, run, strict)
 
 
 def _succeeded(run_dir: Path) -> bool:

@@ -40,9 +40,9 @@ start; readers ignore them anyway. Each case's generator is ``config.case_seed``
 seed and the case's config hash), so results do not depend on executor, worker count or
 order.
 
-Exit codes as ``neuroplan run``: 0 every case complete and at its goal; 1 a case failed or
-missed its goal; 2 bad input (:class:`~neuroplan.config.ConfigError`, nothing written);
-130 interrupted.
+Exit codes as ``neuroplan run`` (SPEC §9, revision 2): 0 every case ran; 1 a case crashed
+or is missing (named), or with ``--strict`` missed its goal; 2 bad input
+(:class:`~neuroplan.config.ConfigError`, nothing written); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -418,7 +418,7 @@ def print_sweep_summary(df, grid: dict, title: str) -> None:
 # ----------------------------------------------------------------------------- running
 def run_sweep(path: str | os.PathLike, executor: str = "process", jobs: int | None = None,
               scheduler: str | None = None, dask_local: int | None = None, force: bool = False,
-              quiet: bool = False) -> int:
+              quiet: bool = False, strict: bool = False) -> int:
     """Run every case of a sweep not yet complete (all if ``force``); write the run folders,
     ``metrics.csv``, ``sweep.csv`` and ``sweep.png``; return the exit code (see module doc).
 
@@ -426,7 +426,7 @@ def run_sweep(path: str | os.PathLike, executor: str = "process", jobs: int | No
     before anything is written.
     """
     from ..results import rebuild_metrics_csv
-    from .driver import EXIT_INTERRUPTED, _succeeded, check_output, execute_cases
+    from .driver import check_output, execute_cases, outcome_code
     from .executors import check_executor
 
     s = read_sweep(path)
@@ -445,10 +445,4 @@ def run_sweep(path: str | os.PathLike, executor: str = "process", jobs: int | No
             print(f"neuroplan: warning: {out / SWEEP_PNG} not drawn: {type(exc).__name__}: {exc}", file=sys.stderr)
         if not quiet:
             print_sweep_summary(df, s.grid, f"{out} ({len(pairs)} cases)")
-    for f in run.failures:
-        print(f"neuroplan: case failed: {f}", file=sys.stderr)
-    if run.interrupted:
-        print(f"neuroplan: sweep interrupted; run it again to finish it ({out})", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    missed = [run_id(c) for _, c in pairs if not _succeeded(out / run_id(c))]
-    return 1 if (missed or run.failures) else 0
+    return outcome_code(out, [c for _, c in pairs], run, strict)

@@ -44,11 +44,12 @@ from .timeseries import figure_timeseries
 from .trajectories import figure_trajectories
 
 
-def plot_experiment(exp_dir: Path) -> list[Path]:
+def plot_experiment(exp_dir: Path, missing: list[str] | None = None) -> list[Path]:
     """Redraw Figs. 1–10 and Table I of an experiment from its saved run folders.
 
     Writes ``exp_dir/figures/fig01.png`` … ``fig10.png`` and ``exp_dir/figures/table1.csv``
-    (each atomically) and returns their paths in that order. Raises
+    (each atomically) and returns their paths in that order; ``missing`` (a list, if given)
+    receives one line per figure that lacks runs it should show (``fig05.png: ...``). Raises
     :class:`~neuroplan.config.ConfigError` when ``exp_dir`` holds no readable complete run folder.
     """
     exp_dir = Path(exp_dir)
@@ -73,5 +74,7 @@ def plot_experiment(exp_dir: Path) -> list[Path]:
             out = out_dir / f"fig{first + k:02d}.png"
             save_figure_atomic(fig, out, dpi=DPI)
             written.append(out)
+            if missing is not None:
+                missing.extend(f"{out.name}: no run for {m}" for m in getattr(fig, "missing", []))
     written.append(write_table1(out_dir, data.all_runs))
     return written

@@ -50,6 +50,7 @@ def figure_neurons(data: ExperimentRuns, model: str, terrain: str, fig_no: int) 
     veh = VEHICLE_LABEL.get(model, model.upper())
     fig = _new_figure()
     note = ""
+    fig.missing = []
     run = data.get(model, terrain, "ndp", 0)
     if run is None or _first_recorded_solve(run.neurons) is None:
         wanted = (f"NDP terrain ({terrain}) start 0 has no recorded neurons" if run is not None
@@ -59,6 +60,7 @@ def figure_neurons(data: ExperimentRuns, model: str, terrain: str, fig_no: int) 
                        key=lambda r: (r.config["run"]["terrain"] != terrain, int(r.config["run"]["start"])))
         run = next((r for r in cands if _first_recorded_solve(r.neurons) is not None), None)
         note = f"\n({wanted}; " + ("showing " + _run_label(run) + ")" if run is not None else "no NDP run has neurons)")
+        fig.missing = [f"{veh} {wanted}"]
     title = f"Fig. {fig_no} — {veh} transient neuronal states of model (3)"
     if run is None:
         fig.suptitle(title + note)

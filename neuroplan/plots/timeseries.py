@@ -70,6 +70,7 @@ def figure_timeseries(data: ExperimentRuns, model: str, terrain: str, kind: str,
         else:
             missing += [f"{PLANNER_LABEL[p]} start {s}" for s in lacking]
     fig = _new_figure((FIGSIZE[0], max(FIGSIZE[1], 2.2 * len(cols))))
+    fig.missing = [f"{veh} terrain ({terrain}) {m}" for m in missing]
     fig.suptitle(f"Fig. {fig_no} — {veh} {KINDS[kind]}, terrain ({terrain}): NDP vs DSP{_missing_note(missing)}")
     axes = fig.subplots(len(cols), len(starts), sharex="col", squeeze=False)
     legend: dict[str, object] = {}

@@ -129,6 +129,7 @@ def figure_trajectories(data: ExperimentRuns, model: str, fig_no: int) -> Figure
         summary += f"\nsmallest clearance to obstacles\nand walls: {min_clear:.3f} m" + (
             " (collision-free)" if min_clear > 0 else " (COLLISION)")
     leg_ax.text(0.0, 0.02, summary, transform=leg_ax.transAxes, fontsize=9, va="bottom")
+    fig.missing = [f"{veh} NDP terrain {m}" for m in missing]
     fig.suptitle(f"Fig. {fig_no} — {veh} planned trajectories and heading directions in terrains "
                  f"(a)–(e), two initial states, NDP{_missing_note(missing)}")
     return fig

@@ -1,0 +1,66 @@
+# Planner defaults (SPEC §2–§4). Every section may be overridden per experiment with dotted
+# keys (overrides: {cno.particles: 20, horizon.Tc: 0.5}). The same defaults serve every
+# terrain of a vehicle: nothing here is tuned per terrain.
+geometry:
+  grid_cell: 0.05              # m, grid edge (SPEC §2)
+  beta: 50.0                   # 1/m, smooth max/min sharpness of G (SPEC §2.1)
+  inflation_extra: 0.05        # m, e = max(inflation, c + m_s + inflation_extra)
+  corridor_margin_extra: 0.02  # m, corridors first grow by m_s + this
+  waypoint_radius_max: 0.3     # m
+  waypoint_radius_factor: 0.45 # r_j = min(max, factor * distance to nearest other waypoint)
+  max_grid_cells: 4000000      # refuse a box whose grid would exceed this many cells
+problem:
+  Q: 1.0                       # position weight (Q = Q I2)
+  R: 0.1                       # normalised-velocity weight
+  P: 0.01                      # normalised-input weight
+  xi: 10.0                     # terminal position weight
+  xi_h: 1.0                    # heading part of the navigation function
+  eps_h: 0.01                  # m, smoothing of the heading term
+  q_psi: 1.0                   # terminal-problem heading weight
+  obstacle_scale: 0.1          # m; G is divided by this (constraints of unit size)
+  jit: true                    # compile the problem functions to C (gcc), cached in ~/.cache/neuroplan
+  bound_margin: 0.002          # velocity bounds (4c) backed off by this fraction of their scale
+neuro:
+  rho: 100.0                   # augmented-Lagrangian penalty (on scaled constraints)
+  eps: 1.0                     # time constant epsilon of model (3), neuronal seconds
+  metric: gauss_newton         # gauss_newton | identity
+  alpha: 1.0                   # gain alpha of model (3)
+  regularisation: 1.0e-6       # added to the metric's diagonal (relative)
+  dual_rate: 1.0               # dual layer rate eps / eps_dual once the primal layer settles
+  max_steps: 15                # neuronal-time budget per run to equilibrium, in Euler steps
+  qp_iters: 5                  # semismooth-Newton passes of the metric projection per step
+  max_halvings: 10             # step control: Euler step halvings before a model stays put
+  nu_up: 4.0                   # Levenberg-Marquardt growth after a shortened step
+  tol: 1.0e-6                  # stop when ||x_dot||_inf (scaled) falls below this
+  record: true                 # record transient neuronal states of chosen solves
+cno:
+  particles: 10                # M
+  max_iterations: 10           # k_max
+  stall_iterations: 3          # S: stop after S iterations without improvement
+  improve_tol: 1.0e-4          # an improvement of the global best smaller than this (relative) does not count
+  w: 0.7298
+  c1: 1.496
+  c2: 1.496
+  feas_tol: 1.0e-3             # max scaled violation of a feasible point (SPEC: 1e-6; see README)
+  diversity_threshold: 0.05    # wavelet mutation below this mean distance to p_g
+  mutation_prob: 0.2           # p_m
+  wavelet_g: 10000.0
+  wavelet_zeta: 2.0
+  budget_s: 20.0               # wall-clock budget per solve; best feasible point or backup on expiry
+procedure:
+  kappa: 0.1                   # m/rad, progress measure V_i
+  kappa_terminal: 0.01         # m/rad, terminal progress ||p - p_d|| + kappa_terminal |psi - psi_d|
+  terminal_reach: 0.01         # m; terminal auxiliary control drives to p_d beyond this, else turns to psi_d
+  success_pos: 0.05            # m
+  success_psi: 0.1             # rad
+  rest_frac: 0.01              # at rest: every velocity within this fraction of its bound
+  dense_samples: 10            # points per sub-step for the dense feasibility check
+  record_solves: 3             # record neuronal states of the first N solves (and the terminal one)
+dsp:
+  n: 9                         # n x n command grid
+  accel_factor: 1.0            # nominal accelerations = factor x bound-derived accelerations
+ipopt:
+  multistart: 0                # S extra random starts
+  max_iter: 300
+  tol: 1.0e-8
+  budget_s: 20.0

@@ -1,0 +1,144 @@
+"""How cost grows: CNO against the horizon length K and the population M, and end-to-end runs."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..config import vehicle_from_resolved
+from .bank import Bank, _resolved_case
+from .report import GAP_TOL
+from .harness import SOLVE, _n_facets, _Problems, _rng, apply_settings, judge, solve_cno
+
+
+def _resize_warm(warm: np.ndarray, n_old: int, n_new: int) -> np.ndarray:
+    if n_new <= n_old:
+        return warm[:, :n_new].copy()
+    return np.hstack([warm, np.zeros((warm.shape[0], n_new - n_old))])
+
+
+def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), log=print,
+                settings: dict | None = None) -> pd.DataFrame:
+    """CNO time and gap against K (M = 10) and M (K = 20) on navigation problems of the bank."""
+    from ..vehicles import make_vehicle
+    store = _Problems()
+    rows = []
+    chosen = []
+    runs = [apply_settings(r, settings or {}) for r in bank.runs]
+    for veh in dict.fromkeys(p.vehicle for p in bank.problems):
+        nav = [p for p in bank.problems if p.vehicle == veh and p.kind == "navigate"]
+        idx = np.linspace(0, len(nav) - 1, min(per_vehicle, len(nav))).round().astype(int)
+        chosen += [nav[i] for i in sorted(set(idx))]
+    configs = [(K, 10) for K in Ks] + [(20, M) for M in Ms if M != 10]
+    for K in Ks:
+        for j, bp in enumerate(chosen):
+            resolved = runs[bp.run]
+            nx = make_vehicle(vehicle_from_resolved(resolved)).nx
+            P, res, cache = store.get(resolved, bp.kind, _n_facets(nx, bp.pvec), K)
+            m = P.m
+            warm = _resize_warm(bp.warm, bp.warm.shape[1], K * m)
+            results = {}
+            for (Kc, M) in configs:
+                if Kc != K:
+                    continue
+                if ("cno", M) not in cache:  # one discarded warm-up solve per problem type and M
+                    with np.errstate(all="ignore"):
+                        solve_cno(P, res, cache, bp.pvec, warm, np.random.default_rng(0), M)
+                t0 = time.perf_counter()
+                with np.errstate(all="ignore"):
+                    x = solve_cno(P, res, cache, bp.pvec, warm, _rng(j, "cno"), M)
+                results[("cno", M)] = (x, time.perf_counter() - t0)
+            for s in ("ipopt_warm", "ipopt_multi10"):
+                with np.errstate(all="ignore"):
+                    results[(s, 0)] = (SOLVE[s](P, res, cache, bp.pvec, warm, _rng(j, s)), 0.0)
+            feas_tol = float(res["cno"]["feas_tol"])
+            J = {k: judge(P, v[0], bp.pvec, feas_tol) for k, v in results.items()}
+            best = min([float(j[0][0]) for j in J.values() if j[1][0]], default=float("nan"))
+            for (s, M), (_x, dt) in results.items():
+                if s != "cno":
+                    continue
+                Jv, ok = J[(s, M)]
+                gap = (float(Jv[0]) - best) / max(abs(best), 1e-12) if ok[0] and math.isfinite(best) else float("nan")
+                rows.append({"vehicle": bp.vehicle, "problem": bp.problem, "K": K, "M": M, "n": P.n,
+                             "solve_time_s": dt, "gap": gap, "feasible": bool(ok[0])})
+        if log is not None:
+            log(f"scaling: K = {K} done")
+    return pd.DataFrame(rows)
+
+
+def scaling_table(raw: pd.DataFrame) -> pd.DataFrame:
+    out = []
+    for (veh, K, M), g in raw.groupby(["vehicle", "K", "M"]):
+        gap = g["gap"].to_numpy()
+        out.append({"vehicle": veh, "K": K, "M": M, "n": int(g["n"].iloc[0]), "problems": len(g),
+                    "median_s": float(g["solve_time_s"].median()), "p95_s": float(np.percentile(g["solve_time_s"], 95)),
+                    "feasible": float(g["feasible"].mean()),
+                    "within_1e-3": float(np.mean(np.nan_to_num(gap, nan=np.inf) <= GAP_TOL)),
+                    "median_gap": float(np.nanmedian(gap)) if np.isfinite(gap).any() else float("nan")})
+    return pd.DataFrame(out)
+
+
+def end_to_end(cases=(("a", "uwv", 0), ("d", "asv", 0)), log=print, settings: dict | None = None) -> pd.DataFrame:
+    """Wall time of full NDP runs (Procedure 1 with CNO, default settings), one per vehicle."""
+    from ..planners.procedure import run_procedure
+    from ..config import case_seed
+    from ..solvers import make_solver_factory
+    rows = []
+    for terrain, vehicle, start in cases:
+        resolved = _resolved_case(terrain, vehicle, start, planner="ndp", overrides=settings)
+        t0 = time.perf_counter()
+        out = run_procedure(resolved, make_solver_factory(resolved), np.random.default_rng(case_seed(resolved)))
+        wall = time.perf_counter() - t0
+        st = out.steps["solve_time_s"].to_numpy()
+        sim_t = float(out.trajectory["t"].iloc[-1])
+        rows.append({"run": f"{terrain}-{vehicle}-s{start}", "vehicle": vehicle, "steps": len(st), "wall_s": wall,
+                     "simulated_s": sim_t, "real_time_factor": wall / sim_t if sim_t > 0 else float("nan"),
+                     "median_solve_s": float(np.median(st)), "p95_solve_s": float(np.percentile(st, 95)),
+                     "accepted": float(out.steps["accepted"].mean())})
+        if log is not None:
+            log(f"end-to-end: {rows[-1]['run']}: {wall:.1f} s wall for {sim_t:.1f} s simulated")
+    return pd.DataFrame(rows)
+
+
+def plot_scaling(tab: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for (veh, g), col in zip(tab.groupby("vehicle"), ("tab:blue", "tab:green", "tab:purple", "tab:brown"), strict=False):
+        gk = g[g.M == 10].sort_values("K")
+        axes[0].plot(gk["K"], gk["median_s"], "o-", color=col, label=f"{veh} median")
+        axes[0].plot(gk["K"], gk["p95_s"], "o--", color=col, alpha=0.5, label=f"{veh} p95")
+        gm = g[g.K == 20].sort_values("M")
+        axes[1].plot(gm["M"], gm["median_s"], "o-", color=col, label=f"{veh} median")
+        axes[1].plot(gm["M"], gm["p95_s"], "o--", color=col, alpha=0.5, label=f"{veh} p95")
+    for ax, xl, xs in ((axes[0], "horizon length K (M = 10)", (10, 20, 40)), (axes[1], "population M (K = 20)", (5, 10, 20))):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xticks(xs)
+        ax.set_xticklabels([str(x) for x in xs])
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_minor_locator(NullLocator())
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.set_xlabel(xl)
+        ax.set_ylabel("CNO solve time [s]")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("CNO cost against horizon length and population")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def growth_exponent(tab: pd.DataFrame, vehicle: str, axis: str) -> float:
+    """Least-squares slope of log(median time) against log(K) or log(M)."""
+    g = tab[(tab.vehicle == vehicle) & ((tab.M == 10) if axis == "K" else (tab.K == 20))].sort_values(axis)
+    if len(g) < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(g[axis].to_numpy(float)), np.log(g["median_s"].to_numpy()), 1)[0])

@@ -1,0 +1,144 @@
+"""The ``neuroplan`` command line (typer). Thin: parse, call one function, report, exit.
+
+Exit codes (SPEC §9): 0 success; 1 a run missed its goal or a check failed; 2 bad input,
+reported as one line ``FILE: KEY: problem`` on stderr with nothing written.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .config import ConfigError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Receding-horizon trajectory planning by collaborative neurodynamic optimisation.")
+
+
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+        print(f"neuroplan {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="print the version and exit")) -> None:
+    """Receding-horizon trajectory planning by collaborative neurodynamic optimisation."""
+
+
+def _fail(exc: ConfigError) -> None:
+    print(f"neuroplan: {exc}", file=sys.stderr)
+    raise typer.Exit(2)
+
+
+@app.command()
+def terrain(ref: str = typer.Argument(..., help="terrain name (under terrains/) or YAML path"),
+            vehicle: str = typer.Option("uwv", "--vehicle", help="vehicle name or YAML path"),
+            out: Optional[Path] = typer.Option(None, "--out", help="PNG file to draw")) -> None:
+    """Draw a terrain with inflated obstacles, grid path, waypoints and corridors; print Table I rows."""
+    from .plots.terrains import terrain_command
+    try:
+        code = terrain_command(ref, vehicle, out)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
+@app.command()
+def run(experiment: Path = typer.Argument(..., help="experiment YAML (SPEC §9)"),
+        jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="parallel cases (default: all cores)"),
+        force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete"),
+        prune: bool = typer.Option(False, "--prune", help="remove run folders of the output folder that are not "
+                                   "cases of this experiment (e.g. from older settings)")) -> None:
+    """Run every case of an experiment grid and write its run folders and metrics.csv."""
+    from .experiments.driver import run_experiment
+    try:
+        code = run_experiment(experiment, jobs=jobs, force=force, prune=prune)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
+@app.command()
+def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experiment and a grid of overrides"),
+          executor: str = typer.Option("process", "--executor", help="process | serial | dask"),
+          jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="process workers (default: all cores)"),
+          scheduler: Optional[str] = typer.Option(None, "--scheduler", help="dask scheduler address tcp://HOST:PORT"),
+          dask_local: Optional[int] = typer.Option(None, "--dask-local", help="start a local Dask cluster of N workers"),
+          force: bool = typer.Option(False, "--force", help="rerun cases whose run folder is complete")) -> None:
+    """Run a sweep: every combination of the grid, resumable, on a process pool or a Dask cluster."""
+    from .experiments.sweep import run_sweep
+    try:
+        code = run_sweep(sweep_file, executor=executor, jobs=jobs, scheduler=scheduler, dask_local=dask_local,
+                         force=force)
+    except ConfigError as exc:
+        _fail(exc)
+    except KeyboardInterrupt:  # outside the cases (validation, aggregation)
+        raise typer.Exit(130) from None
+    raise typer.Exit(code)
+
+
+@app.command()
+def plot(exp_dir: Path = typer.Argument(..., help="experiment folder, e.g. results/paper")) -> None:
+    """Redraw Figs. 1-10 and Table I from saved run folders alone (no re-planning)."""
+    from .plots.figures import plot_experiment
+    try:
+        paths = plot_experiment(exp_dir)
+    except ConfigError as exc:
+        _fail(exc)
+    for p in paths:
+        print(p)
+    raise typer.Exit(0)
+
+
+@app.command()
+def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or experiment folders)")) -> None:
+    """Independently re-check finished runs (SPEC §5); exit 1 on any failure."""
+    from .verify import verify_command
+    try:
+        code = verify_command(run_dirs)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
+@app.command()
+def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and a reduced scaling study (smoke test)"),
+          out: Optional[Path] = typer.Option(None, "--out", help="output folder (default ./results/bench; "
+                                             "results/bench-quick with --quick, results/bench-custom with "
+                                             "--solver or --set)"),
+          rebuild_bank: bool = typer.Option(False, "--rebuild-bank", help="re-record the bank of horizon problems"),
+          no_scaling: bool = typer.Option(False, "--no-scaling", help="skip the K / M scaling study and end-to-end runs"),
+          solver: Optional[list[str]] = typer.Option(None, "--solver", help="run only these solvers (repeatable): "
+                                                     "cno, ipopt_warm, ipopt_multi10, slsqp_warm"),
+          settings: Optional[list[str]] = typer.Option(None, "--set", help="planner setting for every solver, "
+                                                       "KEY=VALUE (repeatable), e.g. --set neuro.max_steps=15"),
+          profile: bool = typer.Option(False, "--profile", help="only profile CNO on the bank (cProfile); "
+                                       "writes profile.txt")) -> None:
+    """Benchmark CNO against IPOPT (warm, 10 random starts) and SLSQP on recorded horizon problems."""
+    from .bench import bench_command
+    if out is None:  # ./results/bench holds the full default run; variants go beside it
+        out = Path("results") / ("bench-quick" if quick else "bench-custom" if solver or settings else "bench")
+    try:
+        code = bench_command(out, quick=quick, rebuild_bank=rebuild_bank, scaling=not no_scaling,
+                             solvers=solver, settings=settings, profile=profile)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
+def main() -> None:
+    try:
+        app()
+    except ConfigError as exc:  # pragma: no cover - commands catch their own
+        print(f"neuroplan: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

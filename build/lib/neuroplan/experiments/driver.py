@@ -1,0 +1,336 @@
+"""Experiment grid -> cases -> executor -> run folders (SPEC §6, §9): the one execution
+driver of ``neuroplan run`` and ``neuroplan sweep``.
+
+Every case is validated (terrain placement, reachability, corridors) before anything is
+written, so bad input exits with code 2 and leaves nothing behind. Workers receive the
+resolved case (plain data) and build their own solver objects. Each case's generator comes
+from :func:`~neuroplan.config.case_seed`, so results do not depend on executor, worker count or order.
+Run folders are written atomically (results.write_run_folder); a complete folder is skipped
+unless ``force``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ConfigError, Experiment, case_seed, load_defaults, load_experiment, resolve_case, run_id
+from ..results import compute_metrics, is_complete, rebuild_metrics_csv, write_run_folder
+from .executors import abandon, executor_workers, make_executor
+
+#: exit code of an interrupted run or sweep
+EXIT_INTERRUPTED = 130
+
+
+def expand_cases(exp: Experiment, extra_overrides: dict | None = None) -> list[dict]:
+    """Every case of the grid as a resolved run config, validated."""
+    from ..config import vehicle_from_resolved
+    from ..world.gridpath import plan_routes
+    from ..vehicles import make_vehicle
+
+    defaults = load_defaults()
+    cases = []
+    for terrain in exp.terrains:
+        starts = exp.starts if exp.starts is not None else tuple(range(len(terrain.starts)))
+        for vspec in exp.vehicles:
+            probe = resolve_case(exp, terrain, vspec, exp.planners[0], starts[0], exp.seeds[0], extra_overrides, defaults)
+            # placement, reachability and corridors of every start (raises ConfigError)
+            plan_routes(terrain, make_vehicle(vehicle_from_resolved(probe)), probe["geometry"])
+            for planner in exp.planners:
+                for s in starts:
+                    for seed in exp.seeds:
+                        cases.append(resolve_case(exp, terrain, vspec, planner, s, seed, extra_overrides, defaults))
+    return cases
+
+
+def run_case(resolved: dict, out_dir: str, progress_queue=None) -> dict:
+    """Run one case and write its run folder; returns its metrics (worker entry point)."""
+    from ..planners import run_planner
+
+    rng = np.random.default_rng(case_seed(resolved))
+    rid = run_id(resolved)
+    t0 = time.perf_counter()
+
+    def progress(t, waypoint, solve_time_s):
+        if progress_queue is not None:
+            progress_queue.put((rid, t, waypoint, solve_time_s))
+
+    out = run_planner(resolved, rng, progress)
+    wall = time.perf_counter() - t0
+    metrics = compute_metrics(resolved, out.trajectory, out.steps, wall)
+    metrics["run_id"] = rid
+    write_run_folder(Path(out_dir) / rid, resolved, out.trajectory, out.steps, out.neurons, metrics)
+    return metrics
+
+
+def check_output(exp: Experiment, create: bool = True) -> Path:
+    """The experiment's output folder; refuses (ConfigError) an unwritable one before creating
+    anything: the write test runs in the nearest existing folder above it."""
+    out = Path(exp.output) / exp.name
+    anchor = out
+    while not anchor.exists() and anchor != anchor.parent:
+        anchor = anchor.parent
+    if not anchor.is_dir() or not os.access(anchor, os.W_OK | os.X_OK):
+        raise ConfigError(exp.source, "output", f"cannot write to {out}: {anchor} is not a writable folder")
+    try:
+        probe = anchor / f".write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+        if create:
+            out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(exp.source, "output", f"cannot write to {out}: {exc.strerror or exc}") from None
+    return out
+
+
+def stale_run_dirs(out: Path, cases: list[dict]) -> list[Path]:
+    """Complete run folders in ``out`` that are not cases of this grid (other settings or
+    code defaults than today's): they would stay in metrics.csv and the figures."""
+    from ..results import complete_run_dirs
+    ids = {run_id(c) for c in cases}
+    return [d for d in complete_run_dirs(out) if d.name not in ids]
+
+
+class _Interrupt:
+    """SIGINT while cases run: the first press sets ``count`` (running cases finish, nothing
+    new starts), the second raises ``KeyboardInterrupt`` (running cases are abandoned)."""
+
+    def __init__(self, say):
+        self.count = 0
+        self._say = say
+        self._old = None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
+
+    def _handle(self, signum, frame):
+        self.count += 1
+        if self.count == 1:
+            self._say("interrupted: letting running cases finish, starting no new ones (Ctrl-C again to abandon them)")
+        else:
+            raise KeyboardInterrupt
+
+
+@dataclass
+class Execution:
+    """What :func:`execute_cases` saw: failed cases (``run_id: error``) and whether it was
+    interrupted."""
+
+    failures: list[str] = field(default_factory=list)
+    interrupted: bool = False
+
+
+class _ToBar:
+    """A progress 'queue' that writes a serial case's progress straight into the bar."""
+
+    def __init__(self, show):
+        self._show = show
+
+    def put(self, item) -> None:
+        self._show(*item)
+
+
+def execute_cases(cases: list[dict], out: Path, executor: str = "process", jobs: int | None = None,
+                  scheduler: str | None = None, dask_local: int | None = None, force: bool = False,
+                  quiet: bool = False, label: str = "") -> Execution:
+    """Run every case whose run folder in ``out`` is not complete (all if ``force``).
+
+    The one execution loop of ``neuroplan run`` and ``neuroplan sweep``: cases go to a
+    ``concurrent.futures.Executor`` from :func:`~neuroplan.experiments.executors.make_executor`
+    (process | serial | dask), at most as many submitted as the executor has workers, so a
+    Ctrl-C never has a queue to drain: the first Ctrl-C lets the running cases finish and
+    starts nothing new, a second one abandons them (their temp folders are removed on the
+    next start). Workers receive the resolved case dict only. A rich progress bar shows the
+    experiment and, for process and serial executors, each running case's simulated time,
+    waypoint and last solve time. A crashed case is recorded in ``failures`` and costs the
+    others nothing.
+    """
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    todo = [c for c in cases if force or not is_complete(out / run_id(c))]
+    skipped = len(cases) - len(todo)
+    result = Execution()
+    if not todo:
+        return result
+    if executor == "process":
+        jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
+        if jobs == 1:
+            executor = "serial"
+    ex = make_executor(executor, jobs, scheduler, dask_local)
+    manager = None
+    abandoned = False
+    try:
+        columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                   TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
+        with Progress(*columns, disable=quiet) as bar:
+            def say(msg: str) -> None:
+                if quiet:
+                    print(f"neuroplan: {msg}", file=sys.stderr)
+                else:
+                    bar.console.print(f"neuroplan: {msg}")
+
+            task = bar.add_task(label or out.name, total=len(todo), info="")
+            state = {"running": 0, "failed": 0}
+            case_tasks: dict[str, int] = {}
+
+            def show() -> None:
+                info = f"running {state['running']}, failed {state['failed']}"
+                bar.update(task, info=info + (f", {skipped} already complete" if skipped else ""))
+
+            def show_case(rid: str, t: float, w: int, st: float) -> None:
+                if rid not in case_tasks:
+                    case_tasks[rid] = bar.add_task(f"  {rid}", total=None, info="")
+                bar.update(case_tasks[rid], info=f"t={t:6.1f}s wp={w} solve={st * 1e3:5.0f}ms")
+
+            queue_ = None
+            if executor == "serial":
+                queue_ = _ToBar(show_case)
+            elif executor == "process" and not quiet:
+                manager = mp.get_context("spawn").Manager()
+                queue_ = manager.Queue()
+
+            def drain() -> None:
+                if queue_ is None or isinstance(queue_, _ToBar):
+                    return
+                while not queue_.empty():
+                    show_case(*queue_.get())
+
+            show()
+            waiting = deque(todo)
+            pending: dict[cf.Future, str] = {}
+            in_submit = False
+            with _Interrupt(say) as stop:
+                try:
+                    t_workers, capacity = 0.0, 1
+                    while waiting or pending:
+                        if time.monotonic() - t_workers > 2.0:  # a Dask cluster may grow or shrink
+                            capacity, t_workers = executor_workers(ex), time.monotonic()
+                        while waiting and len(pending) < capacity and not stop.count:
+                            case = waiting.popleft()
+                            state["running"] = len(pending) + 1
+                            show()
+                            in_submit = True  # (a serial executor runs the case right here)
+                            try:
+                                pending[ex.submit(run_case, case, str(out), queue_)] = run_id(case)
+                            except cf.BrokenExecutor as exc:  # a worker died (out of memory?)
+                                lost = [case, *waiting]
+                                waiting.clear()
+                                result.failures.extend(f"{run_id(c)}: not run: {type(exc).__name__}: {exc}" for c in lost)
+                                state["failed"] += len(lost)
+                                bar.advance(task, len(lost))
+                            in_submit = False
+                        if stop.count:
+                            waiting.clear()
+                            result.interrupted = True
+                        state["running"] = sum(not f.done() for f in pending)
+                        show()
+                        if not pending:
+                            break
+                        done, _ = cf.wait(list(pending), timeout=0.5, return_when=cf.FIRST_COMPLETED)
+                        drain()
+                        for f in done:
+                            rid = pending.pop(f)
+                            exc = f.exception()
+                            # a case that raised but whose folder is complete anyway was
+                            # written first by another writer (e.g. a killed sweep's worker)
+                            if exc is not None and (force or not is_complete(out / rid)):
+                                result.failures.append(f"{rid}: {type(exc).__name__}: {exc}")
+                                state["failed"] += 1
+                            if rid in case_tasks:
+                                bar.remove_task(case_tasks.pop(rid))
+                            bar.advance(task)
+                        state["running"] = sum(not f.done() for f in pending)
+                except KeyboardInterrupt:
+                    result.interrupted = abandoned = True
+                    say(f"abandoning {sum(not f.done() for f in pending) + in_submit} running case(s)")
+                    abandon(ex)
+            show()
+    finally:
+        if not abandoned:
+            ex.shutdown(wait=True)
+        if manager is not None:
+            manager.shutdown()
+    return result
+
+
+def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bool = False,
+                   prune: bool = False, executor: str = "process") -> int:
+    exp = load_experiment(path)
+    cases = expand_cases(exp)
+    out = check_output(exp)
+    run = execute_cases(cases, out, executor, jobs, force=force, quiet=quiet, label=exp.name)
+    stale = stale_run_dirs(out, cases)
+    if stale and prune:
+        import shutil
+        for d in stale:
+            shutil.rmtree(d, ignore_errors=True)
+        print(f"neuroplan: removed {len(stale)} run folder(s) of {out} that are not cases of this experiment")
+    elif stale:
+        print(f"neuroplan: note: {len(stale)} run folder(s) in {out} are not cases of this experiment "
+              "(other settings or older defaults); they stay in metrics.csv and the figures (--prune removes them)",
+              file=sys.stderr)
+    rebuild_metrics_csv(out)
+    print_summary(out, cases)
+    for f in run.failures:
+        print(f"neuroplan: case failed: {f}")
+    if run.interrupted:
+        print(f"neuroplan: interrupted; run it again to finish it ({out})", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    missed = [run_id(c) for c in cases if not _succeeded(out / run_id(c))]
+    return 1 if (missed or run.failures) else 0
+
+
+def _succeeded(run_dir: Path) -> bool:
+    import json
+    try:
+        return bool(json.loads((run_dir / "metrics.json").read_text())["success"])
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+def print_summary(out: Path, cases: list[dict]) -> None:
+    import pandas as pd
+
+    csv = out / "metrics.csv"
+    if not csv.exists():
+        return
+    df = pd.read_csv(csv)
+    ids = {run_id(c) for c in cases}
+    if "run_id" in df.columns:
+        df = df[df["run_id"].isin(ids)]
+    cols = [c for c in ("terrain", "vehicle", "planner", "start", "seed", "success", "arrival_time_s",
+                        "max_input_ratio", "max_velocity_ratio", "fallbacks", "solve_time_median_s") if c in df.columns]
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{out}")
+    for c in cols:
+        table.add_column(c)
+    for _, row in df[cols].iterrows():
+        table.add_row(*[f"{v:.3g}" if isinstance(v, float) else str(v) for v in row.values])
+    import sys
+    Console(width=None if sys.stdout.isatty() else 160).print(table)

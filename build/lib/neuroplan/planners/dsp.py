@@ -1,0 +1,401 @@
+"""Discrete sampling planner (DSP), the paper's baseline (SPEC §4.4).
+
+Dynamic-window sampling as in the receding-horizon planners the paper compares with.
+Every Tc, from the executed state z(t):
+
+1. *Commands.* An n x n grid (``dsp.n``) of constant commands c = (c1, c2):
+   UWV (v, omega) in {|v| <= v_max, |omega| <= omega_max}, v_max = r omega_wmax,
+   omega_max = r omega_wmax / b (wheel radius r, half track b, wheel-speed bound
+   omega_wmax); ASV (u, r) in {0 <= u <= u_max, |r| <= r_max}. The box is intersected with
+   the window reachable in one sub-step h from the current command at the nominal
+   accelerations ``dsp.accel_factor`` x (UWV: linear r tau_max / (m11 + m12), angular
+   (r / b) tau_max / (m11 - m12), the wheel accelerations of pure straight / pure turning
+   motion at full torque; ASV: tau_u_max / m11, tau_r_max / m33). If the current command
+   lies outside the box the window is clamped to the nearest box edge.
+2. *Velocity profile.* Velocities jump from the current to the commanded values within the
+   first sub-step (linearly in time: nu_dot = (nu_cmd - nu) / h there) and stay at the
+   command afterwards (UWV: both wheel speeds; ASV: u and r). ASV sway has no actuator: it
+   follows the sway equation m22 v' = -m11 u r - d22(v) v along that profile (RK4 at the
+   dense step). DSP does not look at the velocity or input bounds: box corners exceed the
+   wheel-speed diamond, ASV turns at speed exceed the sway bound, velocity jumps exceed
+   the torque bounds (SPEC §4.4, paper Figs. 2, 3, 7, 8).
+3. *Kinematic rollout* of every candidate over the horizon T, vectorised over all n^2
+   candidates (no Python loop over candidates): heading and position integrated from the
+   body velocities of the profile (x' = U cos psi - V sin psi, y' = U sin psi + V cos psi,
+   psi' = W; UWV U = r (w_R + w_L) / 2, V = 0, W = r (w_R - w_L) / (2 b); ASV U = u, V = v,
+   W = r) by the trapezoidal rule at ``procedure.dense_samples`` points per sub-step
+   (exact for the heading, whose rate is piecewise linear).
+4. *Admissibility.* A rollout is rejected when a dense sample (the sub-step samples are
+   among them; the present position itself is not re-tested) leaves the free space: it is
+   outside the union of the current corridor cells (``cells_for_waypoint``, containment
+   relaxed by :data:`CELL_TOL_M`, far below the cells' clearance margin) or its footprint
+   disc comes closer than :data:`CLEAR_MARGIN_M` to an uninflated obstacle or the box edge.
+   Recovery: if the vehicle is already outside the cells (the ASV's unactuated sway keeps
+   drifting while it brakes, by up to ~0.07 m), samples may be outside by as much as the
+   present position but not more, so that the vehicle can always stay put or move back.
+   The small strict margin absorbs the difference between the kinematic rollout and the
+   true dynamics that are executed (well below 1e-3 m over Tc).
+5. *Selection.* The least cost J among the admissible rollouts, J being the objective of
+   problem (4) toward the current waypoint (weights of ``problem``: position, normalised
+   velocity, normalised input, terminal position and the heading part of the navigation
+   function), or of problem (5) (position and heading of the goal) once the vehicle is in
+   the last waypoint's disc and sees the goal. Ties go to the first candidate (the
+   planner is deterministic; ``rng`` is unused).
+6. *Inputs.* Those inverse dynamics needs to realise the chosen profile, per sub-step
+   ``vehicle.inverse_dynamics(nu_mid, nu_dot)`` at the sub-step midpoint velocities
+   (exact for the linear UWV model with d = 0; to second order in h for the ASV),
+   never clipped. The executed rows come from simulating the true dynamics
+   (``vehicle.rollout``) under those inputs for Tc, so ``trajectory.csv`` obeys the dynamics
+   exactly and ``neuroplan verify`` reports bound ratios above 1, not dynamics errors.
+7. *No admissible rollout*: the vehicle brakes to rest, every command component moving
+   toward 0 by at most its nominal acceleration times h per sub-step (inputs again from
+   inverse dynamics); the step is recorded with ``accepted = False``.
+
+Waypoints switch as in Procedure 1: when p(t) is in the disc of waypoint i and sees it
+(and, so that the new corridor set still contains the vehicle, p(t) lies in the cells of
+waypoint i + 1); the terminal phase starts when p(t) is in the last disc and sees the goal.
+"Sees" is the SPEC's a ⇌ b against the inflated obstacles, or both points lying in one
+(convex) corridor cell in use, so that the segment is in the free space anyway: DSP's
+rollouts may cut through the inflated margin (cells keep only the clearance c), and from
+there a waypoint on the inflated boundary is never "visible" although it is reachable
+(observed: terrain c, ASV, parked 0.04 m from waypoint 2 for 250 s). The run stops when the SPEC §3 success test holds at two consecutive
+steps of the terminal phase, or at Tp. steps.csv rows: phase navigation/terminal,
+``accepted`` (an admissible rollout existed), ``objective`` J of the chosen rollout,
+``solve_time_s`` (sampling, rollout, checks and selection), ``iterations = 1``,
+``evaluations = n^2`` and ``max_violation`` = the largest bound excess of the planned
+inputs and velocities (scaled like the constraints of problem (2); DSP does not enforce
+them).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+import shapely
+
+from ..config import terrain_from_resolved, vehicle_from_resolved
+from ..vehicles import Vehicle, make_vehicle
+from ..world.geometry import GEOM_TOL, cells_for_waypoint, segment_visible
+from ..world.gridpath import plan_route
+from .common import RunOutput, StepRecord, success
+
+#: relaxation (m) of corridor-cell containment; cells keep the clearance c >= footprint from
+#: obstacles, and the footprint test below stays strict
+CELL_TOL_M = 1e-3
+#: the footprint disc must clear the uninflated obstacles and the box edge by this much (m)
+CLEAR_MARGIN_M = 1e-3
+
+
+# ============================================================================ command models
+class CommandModel:
+    """Command space of one vehicle: box, nominal accelerations, velocity profiles."""
+
+    def __init__(self, V: Vehicle, accel_factor: float):
+        self.V = V
+        if V.model == "uwv":
+            r, b = V.r_wheel, V.b_half
+            w_max = float(min(np.min(V.nu_max), np.min(-V.nu_min)))  # wheel-speed bound
+            v_max, om_max = r * w_max, r * w_max / b
+            self.lo = np.array([-v_max, -om_max])
+            self.hi = np.array([v_max, om_max])
+            tau = float(np.min(V.tau_max))
+            self.acc = accel_factor * np.array([r * tau / (V.m11 + V.m12), (r / b) * tau / (V.m11 - V.m12)])
+        elif V.model == "asv":
+            # SPEC §4.4: 0 <= u <= u_max (the planner's small creep allowance below 0 is not sampled)
+            self.lo = np.array([max(V.nu_min[0], 0.0), V.nu_min[2]], float)
+            self.hi = np.array([V.nu_max[0], V.nu_max[2]], float)
+            self.acc = accel_factor * np.array([V.tau_max[0] / V.m11, V.tau_max[1] / V.m33])
+        else:  # pragma: no cover - only the two SPEC vehicles exist
+            raise ValueError(f"DSP has no command model for vehicle {V.model!r}")
+
+    # -- conversions ---------------------------------------------------------------------
+    def command_of(self, nu: np.ndarray) -> np.ndarray:
+        """Current command (c1, c2) of body velocities nu (..., nv)."""
+        V = self.V
+        if V.model == "uwv":
+            r, b = V.r_wheel, V.b_half
+            return np.stack([0.5 * r * (nu[..., 0] + nu[..., 1]), (r / (2 * b)) * (nu[..., 0] - nu[..., 1])], axis=-1)
+        return np.stack([nu[..., 0], nu[..., 2]], axis=-1)
+
+    def actuated(self, c: np.ndarray) -> np.ndarray:
+        """Actuated velocities (UWV w_R, w_L; ASV u, r) of commands c (..., 2)."""
+        V = self.V
+        if V.model == "uwv":
+            r, b = V.r_wheel, V.b_half
+            return np.stack([(c[..., 0] + b * c[..., 1]) / r, (c[..., 0] - b * c[..., 1]) / r], axis=-1)
+        return c
+
+    def body_rates(self, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(forward U, lateral V, yaw W) of body velocities nu (..., nv)."""
+        V = self.V
+        if V.model == "uwv":
+            r, b = V.r_wheel, V.b_half
+            return 0.5 * r * (nu[..., 0] + nu[..., 1]), np.zeros(nu.shape[:-1]), (r / (2 * b)) * (nu[..., 0] - nu[..., 1])
+        return nu[..., 0], nu[..., 1], nu[..., 2]
+
+    # -- sampling ------------------------------------------------------------------------
+    def window(self, c0: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.maximum(self.lo, c0 - self.acc * h)
+        hi = np.minimum(self.hi, c0 + self.acc * h)
+        bad = lo > hi  # current command outside the box: clamp to the nearest edge
+        edge = np.clip(c0, self.lo, self.hi)
+        return np.where(bad, edge, lo), np.where(bad, edge, hi)
+
+    def grid(self, c0: np.ndarray, h: float, n: int) -> np.ndarray:
+        """The n x n command grid over the window, (n^2, 2) (c1 major)."""
+        lo, hi = self.window(c0, h)
+        a, b = np.meshgrid(np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n), indexing="ij")
+        return np.column_stack([a.ravel(), b.ravel()])
+
+    def brake(self, c0: np.ndarray, h: float, K: int) -> np.ndarray:
+        """Command samples (K+1, 2) braking to rest at the nominal accelerations."""
+        k = np.arange(K + 1)[:, None]
+        mag = np.maximum(np.abs(c0)[None, :] - k * self.acc[None, :] * h, 0.0)
+        return np.sign(c0)[None, :] * mag
+
+    # -- profiles ------------------------------------------------------------------------
+    def profile(self, nu0: np.ndarray, csamp: np.ndarray, h: float, S: int) -> np.ndarray:
+        """Dense velocity profile (N, K*S+1, nv) of command samples csamp (N, K+1, 2).
+
+        Actuated velocities are linear in time between the sub-step samples (sample 0 is the
+        current velocity nu0, not the current command, so nothing jumps at t); ASV sway
+        follows the sway equation (RK4 at the dense step).
+        """
+        V = self.V
+        N, K1, _ = csamp.shape
+        K = K1 - 1
+        act = self.actuated(csamp)  # (N, K+1, 2)
+        idx = np.array(V.tracked)
+        act[:, 0] = nu0[idx]
+        frac = np.arange(S) / S
+        dense = act[:, :-1, None, :] + frac[None, None, :, None] * (act[:, 1:, None, :] - act[:, :-1, None, :])
+        dense = np.concatenate([dense.reshape(N, K * S, 2), act[:, -1:]], axis=1)  # (N, K*S+1, 2)
+        nu = np.zeros((N, K * S + 1, V.nv))
+        nu[..., idx] = dense
+        if V.model == "asv":
+            d = h / S
+            m11, m22 = V.m11, V.m22
+            d0, d1 = V.d22
+
+            def vdot(v, ur):
+                return (-m11 * ur - (d0 + d1 * V.sabs(v)) * v) / m22
+
+            ur = dense[..., 0] * dense[..., 1]  # u r at the dense points
+            ur_mid = 0.25 * (dense[:, 1:, 0] + dense[:, :-1, 0]) * (dense[:, 1:, 1] + dense[:, :-1, 1])
+            v = np.full(N, float(nu0[1]))
+            nu[:, 0, 1] = v
+            for j in range(K * S):
+                k1 = vdot(v, ur[:, j])
+                k2 = vdot(v + 0.5 * d * k1, ur_mid[:, j])
+                k3 = vdot(v + 0.5 * d * k2, ur_mid[:, j])
+                k4 = vdot(v + d * k3, ur[:, j + 1])
+                v = v + (d / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+                nu[:, j + 1, 1] = v
+        return nu
+
+    def inputs(self, nu: np.ndarray, h: float, S: int) -> np.ndarray:
+        """Inverse-dynamics inputs (N, K, m) realising the dense profile nu (N, K*S+1, nv)."""
+        sub = nu[:, ::S]  # sub-step samples (N, K+1, nv)
+        lo, hi = S // 2, (S + 1) // 2
+        mid = 0.5 * (nu[:, lo:-1:S][:, :sub.shape[1] - 1] + nu[:, hi::S][:, :sub.shape[1] - 1])
+        nu_dot = (sub[:, 1:] - sub[:, :-1]) / h
+        return self.V.inverse_dynamics(mid, nu_dot)
+
+
+def kinematic_rollout(cm: CommandModel, z0: np.ndarray, nu: np.ndarray, h: float, S: int) -> tuple[np.ndarray, np.ndarray]:
+    """Dense positions (N, K*S+1, 2) and headings (N, K*S+1) from the profile nu (trapezoid)."""
+    d = h / S
+    U, Vl, W = cm.body_rates(nu)
+    psi = z0[2] + np.concatenate([np.zeros((nu.shape[0], 1)), np.cumsum(0.5 * d * (W[:, 1:] + W[:, :-1]), axis=1)], axis=1)
+    c, s = np.cos(psi), np.sin(psi)
+    vx, vy = U * c - Vl * s, U * s + Vl * c
+    zero = np.zeros((nu.shape[0], 1))
+    x = z0[0] + np.concatenate([zero, np.cumsum(0.5 * d * (vx[:, 1:] + vx[:, :-1]), axis=1)], axis=1)
+    y = z0[1] + np.concatenate([zero, np.cumsum(0.5 * d * (vy[:, 1:] + vy[:, :-1]), axis=1)], axis=1)
+    return np.stack([x, y], axis=-1), psi
+
+
+# ============================================================================ cost
+def horizon_cost(V: Vehicle, pcfg: dict, kind: str, target: np.ndarray, pos: np.ndarray, psi: np.ndarray,
+                 nu: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """J of problem (4) (``kind='navigate'``) or (5) (``'terminal'``) for candidates.
+
+    pos (N, K, 2), psi (N, K), nu (N, K, nv) are the samples after sub-steps 1..K; x (N, K, m)
+    the normalised inputs tau / tau_max; target (x, y[, psi_d]). The same sums as
+    :class:`~neuroplan.problems.HorizonProblem` (unscaled).
+    """
+    h = V.h
+    Q, R, P, xi = float(pcfg["Q"]), float(pcfg["R"]), float(pcfg["P"]), float(pcfg["xi"])
+    dp = pos - np.asarray(target[:2], float)
+    run = Q * np.sum(dp**2, axis=-1) + R * np.sum((nu / V.nu_scale) ** 2, axis=-1) + P * np.sum(x**2, axis=-1)
+    endp = Q * np.sum(dp[:, -1] ** 2, axis=-1)
+    if kind == "terminal":
+        qpsi = float(pcfg["q_psi"])
+        head = qpsi * 2.0 * (1.0 - np.cos(psi - float(target[2])))
+        return h * np.sum(run + head, axis=1) + xi * (endp + head[:, -1])
+    dK = -dp[:, -1]
+    nav = float(pcfg["xi_h"]) * (np.sqrt(np.sum(dK**2, axis=-1) + float(pcfg["eps_h"]) ** 2)
+                                 - (dK[:, 0] * np.cos(psi[:, -1]) + dK[:, 1] * np.sin(psi[:, -1])))
+    return h * np.sum(run, axis=1) + xi * endp + nav
+
+
+# ============================================================================ free space
+class FreeSpace:
+    """Admissibility of dense rollouts: corridor cells and footprint clearance (uninflated)."""
+
+    def __init__(self, terrain, footprint: float):
+        polys = [shapely.Polygon(o) for o in terrain.obstacles]
+        self.union = shapely.union_all(polys) if polys else None
+        if self.union is not None:
+            shapely.prepare(self.union)
+        self.box = np.asarray(terrain.box, float)
+        self.fp = float(footprint)
+
+    @staticmethod
+    def cell_excess(pts: np.ndarray, cells) -> np.ndarray:
+        """How far (m) points (..., 2) lie outside the union of the cells (<= 0 inside)."""
+        return np.min(np.stack([np.max(pts @ c.A.T - c.b, axis=-1) for c in cells]), axis=0)
+
+    @classmethod
+    def in_cells(cls, pts: np.ndarray, cells) -> np.ndarray:
+        return cls.cell_excess(pts, cells) <= CELL_TOL_M + GEOM_TOL
+
+    def clear(self, pts: np.ndarray) -> np.ndarray:
+        need = self.fp + CLEAR_MARGIN_M
+        b = self.box
+        x, y = pts[..., 0], pts[..., 1]
+        ok = (x >= b[0] + need) & (x <= b[1] - need) & (y >= b[2] + need) & (y <= b[3] - need)
+        if self.union is not None:
+            flat = pts.reshape(-1, 2)
+            idx = np.flatnonzero(ok.ravel())
+            if idx.size:
+                d = shapely.distance(shapely.points(flat[idx]), self.union)
+                okf = ok.ravel().copy()
+                okf[idx] = d >= need
+                ok = okf.reshape(ok.shape)
+        return ok
+
+    def admissible(self, pts: np.ndarray, cells) -> np.ndarray:
+        """(N,) rollouts whose dense samples (excluding sample 0, the present position) are free.
+
+        Recovery: when the vehicle itself is already outside the cells (ASV sway drift while
+        braking), samples may lie outside them too, but never farther out than it is now;
+        the footprint clearance stays strict.
+        """
+        P = pts[:, 1:]
+        allowed = max(CELL_TOL_M, float(self.cell_excess(pts[0, 0], cells))) + GEOM_TOL
+        ok = np.all(self.cell_excess(P, cells) <= allowed, axis=1)
+        if ok.any():
+            sub = np.flatnonzero(ok)
+            ok[sub] = np.all(self.clear(P[sub]), axis=1)
+        return ok
+
+
+def _bound_excess(V: Vehicle, nu: np.ndarray, x: np.ndarray) -> float:
+    """Largest scaled bound excess of planned velocities nu (K, nv) and inputs x (K, m)."""
+    s = V.nu_scale
+    e = max(float(np.max((nu - V.nu_max) / s)), float(np.max((V.nu_min - nu) / s)), float(np.max(np.abs(x))) - 1.0)
+    return max(0.0, e)
+
+
+# ============================================================================ the planner
+def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=None) -> RunOutput:
+    """DSP for one resolved run config (SPEC §4.4); same outputs as ``run_procedure``.
+
+    ``progress(t, waypoint, solve_time_s)`` is called after every step. ``rng`` is accepted
+    for interface compatibility; DSP is deterministic.
+    """
+    t_wall = time.perf_counter()
+    terrain = terrain_from_resolved(resolved)
+    V = make_vehicle(vehicle_from_resolved(resolved))
+    gcfg, pcfg, prc = resolved["geometry"], resolved["problem"], resolved["procedure"]
+    dcfg = resolved["dsp"]
+    n = int(dcfg["n"])
+    S = max(1, int(prc["dense_samples"]))
+    route = plan_route(terrain, V, gcfg, int(resolved["run"]["start"]))
+    cm = CommandModel(V, float(dcfg["accel_factor"]))
+    free = FreeSpace(terrain, V.footprint)
+    K, ne, h = V.K, V.n_exec, V.h
+    wps, radii, goal = route.waypoints, route.radii, route.goal
+    N = len(wps)
+    union = route.union
+
+    def sees(p, w, cells) -> bool:
+        """p sees w: the segment misses the inflated obstacles, or one convex cell holds both."""
+        p, w = np.asarray(p, float)[:2], np.asarray(w, float)[:2]
+        if segment_visible(p, w, union):
+            return True
+        return any(bool(np.all(FreeSpace.in_cells(np.stack([p, w]), [c]))) for c in cells)
+
+    z = V.rest_state(*route.start)
+    t, i = 0.0, 0
+    phase = "navigation"
+    success_prev = False
+    hist_z, hist_tau = [z.copy()], []
+    steps: list[StepRecord] = []
+    n_stop = 0
+    eps_t = 1e-9
+    while t < V.Tp - eps_t:
+        if (phase == "navigation" and i == N - 1 and np.hypot(*(z[:2] - goal[:2])) <= radii[-1]
+                and sees(z, goal, cells_for_waypoint(route.cells, N - 1))):
+            phase = "terminal"
+        if phase == "terminal":
+            ok_now = success(z, goal, V, prc)
+            if ok_now and success_prev:
+                break
+            success_prev = ok_now
+            kind, target = "terminal", goal.copy()
+            cells = cells_for_waypoint(route.cells, N - 1)
+        else:
+            kind, target = "navigate", np.array([wps[i][0], wps[i][1], 0.0])
+            cells = cells_for_waypoint(route.cells, i)
+        t0 = time.perf_counter()
+        nu0 = z[3:]
+        c0 = cm.command_of(nu0)
+        cmds = cm.grid(c0, h, n)
+        csamp = np.repeat(cmds[:, None, :], K + 1, axis=1)
+        nu = cm.profile(nu0, csamp, h, S)
+        pts, psi = kinematic_rollout(cm, z, nu, h, S)
+        taus = cm.inputs(nu, h, S)
+        x = taus / V.tau_max
+        J = horizon_cost(V, pcfg, kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
+        ok = free.admissible(pts, cells) & np.isfinite(J)
+        if ok.any():
+            best = int(np.flatnonzero(ok)[np.argmin(J[ok])])
+            tau_plan, nu_plan, x_plan, obj = taus[best], nu[best, S::S], x[best], float(J[best])
+            reason = ""
+        else:  # no admissible rollout: brake to rest at the nominal accelerations
+            nu_b = cm.profile(nu0, cm.brake(c0, h, K)[None], h, S)
+            tau_plan = cm.inputs(nu_b, h, S)[0]
+            nu_plan, x_plan, obj = nu_b[0, S::S], tau_plan / V.tau_max, float("nan")
+            reason = "no admissible rollout"
+            n_stop += 1
+        solve_time = time.perf_counter() - t0
+        steps.append(StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, not reason, obj, solve_time,
+                                1, int(len(cmds)), _bound_excess(V, nu_plan, x_plan), False, reason, False))
+        # execute Tc on the true dynamics under the planned (unclipped) inputs
+        tau_exec = tau_plan[:ne]
+        zs = V.rollout(z, tau_exec)
+        hist_tau.extend(tau_exec)
+        hist_z.extend(zs[1:])
+        z = zs[-1].copy()
+        t += V.Tc
+        if phase == "navigation" and i <= N - 2:
+            if (np.hypot(*(z[:2] - wps[i])) <= radii[i] and sees(z, wps[i], cells)
+                    and bool(free.in_cells(z[None, :2], cells_for_waypoint(route.cells, i + 1))[0])):
+                i += 1
+        if progress is not None:
+            progress(t, i + 1, solve_time)
+    Z = np.array(hist_z)
+    U = np.vstack([np.array(hist_tau).reshape(-1, V.m), np.zeros((1, V.m))])
+    tt = np.arange(len(Z)) * h
+    traj = pd.DataFrame(np.column_stack([tt, Z, U]), columns=["t", *V.state_names, *V.input_names])
+    steps_df = pd.DataFrame([s.__dict__ for s in steps]) if steps else pd.DataFrame(
+        columns=list(StepRecord.__dataclass_fields__))
+    return RunOutput(traj, steps_df, {}, route, time.perf_counter() - t_wall,
+                     extra={"planner": "dsp", "stops": n_stop, "steps": len(steps)})
+
+
+__all__ = ["run_dsp", "CommandModel", "kinematic_rollout", "horizon_cost", "FreeSpace", "CELL_TOL_M", "CLEAR_MARGIN_M"]

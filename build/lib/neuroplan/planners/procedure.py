@@ -1,0 +1,248 @@
+"""The receding-horizon Procedure 1 (SPEC §4.3), solver-agnostic.
+
+Time runs along axis 0 of every trajectory array here (one row per sub-step h).
+
+Per step, from the executed state z(t) and the backup (tau^, z^) on [t, t+dT], dT = T - Tc:
+
+1. extend the backup on (t+dT, t+T] by the auxiliary control toward waypoint i if it is
+   visible from p^(t+dT), else toward waypoint i-1 (recovery): a feasible candidate ending
+   at rest;
+2. solve problem (4) (navigation) or (5) (terminal) with warm starts {extended backup,
+   shifted previous solution};
+3. accept the plan iff it passes the dense feasibility check, its end sees the waypoint,
+   and either the backup was recovering or V_i(plan end) <= V_i(extended backup end);
+   otherwise execute the extended backup (fallback);
+4. execute Tc; the executed part of the chosen trajectory becomes history and its rest
+   becomes the new backup; switch to the next waypoint when p(t) is in its disc and the
+   backup's end sees it.
+
+The dense check here is the planner's own acceptance test (fine RK4 at ``dense_samples``
+points per sub-step, footprint distance to the uninflated obstacles and box, every
+velocity within its bound, the end at rest). ``neuroplan verify`` re-checks the executed
+run independently of this code.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+import shapely
+
+from ..config import Terrain, terrain_from_resolved, vehicle_from_resolved
+from ..problems import HorizonProblem, ProblemData
+from ..solvers.base import SolveResult
+from ..vehicles import Vehicle, make_vehicle
+from ..world.geometry import cells_for_waypoint, segment_visible
+from ..world.gridpath import plan_route
+from .common import RunOutput, StepRecord, progress_measure, success, terminal_measure
+
+
+class SafetyChecker:
+    """Dense feasibility of a planned trajectory (the Procedure's acceptance test)."""
+
+    def __init__(self, vehicle: Vehicle, terrain: Terrain, samples: int, rest_tol: float):
+        self.V, self.samples = vehicle, int(samples)
+        self.union = shapely.union_all([shapely.Polygon(o) for o in terrain.obstacles])
+        shapely.prepare(self.union)
+        self.box = terrain.box
+        self.rest_tol = rest_tol
+
+    def dense_positions(self, z0: np.ndarray, taus: np.ndarray) -> np.ndarray:
+        V, S = self.V, self.samples
+        fine = np.repeat(taus, S, axis=0)
+        return V.rollout(z0, fine, V.h / S)
+
+    def check(self, z0: np.ndarray, taus: np.ndarray, states: np.ndarray) -> str:
+        """'' if the plan is safe, else the reason it is not."""
+        V = self.V
+        if not np.all(np.isfinite(states)) or not np.all(np.isfinite(taus)):
+            return "non-finite plan"
+        if np.any(np.abs(taus) > V.tau_max * (1 + 1e-12)):
+            return "input bound"
+        dense = self.dense_positions(z0, taus)
+        nu = dense[:, 3:]
+        if np.any(nu > V.nu_max) or np.any(nu < V.nu_min):
+            return "velocity bound"
+        xy = dense[:, :2]
+        fp = V.footprint
+        b = self.box
+        if np.any(xy[:, 0] < b[0] + fp) or np.any(xy[:, 0] > b[1] - fp) or np.any(xy[:, 1] < b[2] + fp) or np.any(xy[:, 1] > b[3] - fp):
+            return "box"
+        if not self.union.is_empty:
+            d = shapely.distance(shapely.points(xy), self.union)
+            if np.any(d < fp):
+                return "collision"
+        end = states[-1, 3:]
+        for j in V.rest_equal:
+            if abs(end[j]) > self.rest_tol * V.nu_scale[j]:
+                return "not at rest"
+        for j, tol in V.terminal_tol:
+            if abs(end[j]) > tol:
+                return "not at rest"
+        return ""
+
+
+def cells_data(cells) -> tuple[list[np.ndarray], list[np.ndarray], int]:
+    """Free-space cells -> (facet normals per cell, offsets per cell, count) for ProblemData;
+    HorizonProblem.pack pads them to its fixed size."""
+    return [c.A for c in cells], [c.b for c in cells], len(cells)
+
+
+def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None) -> RunOutput:
+    """Procedure 1 for one resolved run config.
+
+    ``solver_factory(problem) -> solver`` with ``solver.solve(pvec, warm, rng, budget_s,
+    record) -> SolveResult`` (see solvers/cno.py). ``progress(t, waypoint, solve_time_s)``
+    is called after every step.
+    """
+    t_wall = time.perf_counter()
+    terrain = terrain_from_resolved(resolved)
+    V = make_vehicle(vehicle_from_resolved(resolved))
+    gcfg, pcfg, prc = resolved["geometry"], resolved["problem"], resolved["procedure"]
+    start_idx = int(resolved["run"]["start"])
+    route = plan_route(terrain, V, gcfg, start_idx)
+    max_facets = max(8, max(c.n_facets for c in route.cells))
+    prob_nav = HorizonProblem(V, pcfg, gcfg["beta"], "navigate", max_facets=max_facets)
+    prob_term = HorizonProblem(V, pcfg, gcfg["beta"], "terminal", max_facets=max_facets)
+    solvers = {"navigate": solver_factory(prob_nav), "terminal": solver_factory(prob_term)}
+    budget = float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp" else float(resolved["ipopt"]["budget_s"])
+    checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=2.0 * float(resolved["cno"]["feas_tol"]))
+    kappa = float(prc["kappa"])
+    kappa_t = float(prc["kappa_terminal"])
+    K, ne = V.K, V.n_exec
+    nb = K - ne  # backup length on [t, t + dT]
+    wps, radii = route.waypoints, route.radii
+    N = len(wps)
+    goal = route.goal
+    union = route.union
+
+    def visible(a, b) -> bool:
+        return segment_visible(a[:2], b[:2], union)
+
+    z = V.rest_state(*route.start)
+    t = 0.0
+    i = 0
+    backup_tau = np.zeros((nb, V.m))
+    backup_z = V.rollout(z, backup_tau)
+    prev_x = None
+    hist_z, hist_tau = [z.copy()], []
+    steps: list[StepRecord] = []
+    neurons: dict = {}
+    n_solves = 0
+    record_n = int(prc["record_solves"])
+    phase = "navigation"
+    success_prev = False
+    eps_t = 1e-9
+    while t < V.Tp - eps_t:
+        if phase == "navigation":
+            if np.hypot(*(z[:2] - goal[:2])) <= radii[-1] and visible(goal, backup_z[-1]) and i == N - 1:
+                phase = "terminal"
+                continue
+            target_xy = wps[i]
+            prev_xy = wps[i - 1] if i > 0 else route.start[:2]
+            recovering = not visible(target_xy, backup_z[-1])
+            aux_to = target_xy if not recovering else prev_xy
+            kind, target = "navigate", np.array([target_xy[0], target_xy[1], 0.0])
+            cells = cells_for_waypoint(route.cells, i)
+        else:
+            ok_now = success(z, goal, V, prc)
+            if ok_now and success_prev:
+                break
+            success_prev = ok_now
+            recovering = False
+            # terminal auxiliary control in two stages: reach the goal position, then turn in
+            # place to the goal heading (a nonholonomic vehicle cannot remove a lateral
+            # offset without leaving the goal heading first)
+            aux_to = goal[:2] if np.hypot(*(backup_z[-1][:2] - goal[:2])) > prc["terminal_reach"] else None
+            kind, target = "terminal", goal.copy()
+            cells = cells_for_waypoint(route.cells, N - 1)
+        # 1. extend the backup by the auxiliary control (a feasible candidate ending at rest)
+        if aux_to is None:
+            ext_tau, ext_z = V.auxiliary_turn(backup_z[-1], float(goal[2]), V.Tc)
+        else:
+            ext_tau, ext_z = V.auxiliary_control(backup_z[-1], np.asarray(aux_to, float), V.Tc)
+        bk_tau = np.vstack([backup_tau, ext_tau])
+        bk_z = np.vstack([backup_z, ext_z[1:]])
+        # 2. solve the horizon problem
+        prob = prob_nav if kind == "navigate" else prob_term
+        A, b, nc = cells_data(cells)
+        p1 = prob.pack(ProblemData(z, target, A, b, nc, 1.0))
+        x_bk = prob.to_x(bk_tau)
+        f_scale = max(1.0, prob.objective(x_bk, p1))
+        pvec = prob.pack(ProblemData(z, target, A, b, nc, f_scale))
+        warm = [x_bk]
+        if prev_x is not None:
+            shifted = np.concatenate([prev_x[ne * V.m:], np.zeros(ne * V.m)])
+            warm.append(shifted)
+        record = n_solves < record_n or (kind == "terminal" and "terminal_x" not in neurons)
+        t0 = time.perf_counter()
+        try:
+            with np.errstate(all="ignore"):
+                res = solvers[kind].solve(pvec, warm, rng, budget, record)
+        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
+            # a numerical fault inside the solver counts as a failed solve: the backup carries on
+            res = SolveResult(None, float("nan"), False, float("inf"), 0, 0, 0.0, 0.0, False, None,
+                              f"solver error: {type(exc).__name__}")
+        solve_time = time.perf_counter() - t0
+        n_solves += 1
+        # 3. acceptance test
+        reason = ""
+        if res.x is None or not np.all(np.isfinite(res.x)):
+            reason = res.failure if res.failure.startswith("solver error") else "solver failed"
+            x_star = None
+        else:
+            x_star = np.clip(res.x, -1.0, 1.0)
+        if x_star is not None and not res.feasible:
+            reason = ("budget expired, " if getattr(res, "timed_out", False) else "") + (res.failure or "infeasible")
+        if x_star is not None and not reason:
+            taus = prob.taus(x_star)
+            zs = V.rollout(z, taus)
+            reason = checker.check(z, taus, zs)
+            if not reason:
+                if kind == "navigate":
+                    if not visible(target_xy, zs[-1]):
+                        reason = "end does not see waypoint"
+                    elif not recovering and progress_measure(zs[-1], target_xy, kappa) > progress_measure(bk_z[-1], target_xy, kappa) + 1e-9:
+                        reason = "no progress"
+                else:
+                    if not visible(goal, zs[-1]):
+                        reason = "end does not see goal"
+                    elif terminal_measure(zs[-1], goal, kappa_t) > terminal_measure(bk_z[-1], goal, kappa_t) + 1e-9:
+                        reason = "no progress"
+        accepted = not reason
+        if accepted:
+            use_tau, use_z = taus, zs
+            prev_x = x_star
+        else:
+            use_tau, use_z = bk_tau, bk_z
+            prev_x = prob.to_x(bk_tau)
+        if record and res.trace is not None:
+            key = "terminal" if kind == "terminal" and "terminal_x" not in neurons else f"solve{n_solves - 1}"
+            for k, v in res.trace.items():
+                neurons[f"{key}_{k}"] = np.asarray(v, float)
+        obj = prob.objective(x_star, p1) if x_star is not None else float("nan")
+        steps.append(StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, accepted, obj, solve_time,
+                                res.iterations, res.evaluations, float(res.violation), recovering, reason,
+                                bool(getattr(res, "timed_out", False))))
+        # 4. execute Tc; the rest becomes the new backup
+        hist_tau.extend(use_tau[:ne])
+        hist_z.extend(use_z[1:ne + 1])
+        z = use_z[ne].copy()
+        backup_tau = use_tau[ne:].copy()
+        backup_z = use_z[ne:].copy()
+        t += V.Tc
+        if phase == "navigation" and i <= N - 2:
+            if np.hypot(*(z[:2] - wps[i])) <= radii[i] and visible(wps[i], backup_z[-1]):
+                i += 1
+        if progress is not None:
+            progress(t, i + 1, solve_time)
+    # trajectory rows: t_k, state, input held on [t_k, t_{k+1}) (last row input 0)
+    Z = np.array(hist_z)
+    U = np.vstack([np.array(hist_tau).reshape(-1, V.m), np.zeros((1, V.m))])
+    tt = np.arange(len(Z)) * V.h
+    traj = pd.DataFrame(np.column_stack([tt, Z, U]), columns=["t", *V.state_names, *V.input_names])
+    steps_df = pd.DataFrame([s.__dict__ for s in steps]) if steps else pd.DataFrame(
+        columns=list(StepRecord.__dataclass_fields__))
+    return RunOutput(traj, steps_df, neurons, route, time.perf_counter() - t_wall)

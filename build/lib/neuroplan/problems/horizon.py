@@ -1,0 +1,287 @@
+"""Horizon problems (4) and (5) (SPEC §3) for batches of candidate input sequences.
+
+Decision variable: x = normalised inputs, x[k*m + j] = tau_{k,j} / tau_max_j, k = 0..K-1,
+so Omega = [-1, 1]^{mK}. The states p_k, nu_k (k = 1..K) follow by RK4 at the sub-step h
+from the current state z(t) (4a). Both problems are instances of the general problem (2):
+
+    min f(x)  s.t.  g(x) <= 0,  h(x) = 0,  x in Omega
+
+with every constraint scaled to unit size:
+
+* (4c) velocity bounds: (nu_kj - nu_max_j)/s_j <= 0 and (nu_min_j - nu_kj)/s_j <= 0,
+  s_j = max(|nu_min_j|, |nu_max_j|), k = 1..K;
+* (4d) obstacle avoidance: G(p_k)/obstacle_scale <= 0, k = 1..K, with the smooth conservative
+  cell-membership function of SPEC §2.1;
+* (4e) rest at the end: nu_Kj / s_j = 0 for the actuated velocities (equalities h) and
+  |nu_Kj| <= tol_j for the others (ASV sway), as two inequalities.
+
+The objective is divided by a per-solve positive scale ``f_scale`` (a parameter), which
+does not move the minimiser; :meth:`HorizonProblem.objective` reports unscaled values.
+
+All functions are CasADi SX functions built once per (vehicle, horizon, weights) and reused
+across receding-horizon steps; the current state, the waypoint, the free-space cells and the
+objective scale are parameters. Derivatives are exact (algorithmic differentiation);
+nothing here uses finite differences. Batches: ``map(M)`` evaluates M candidates in one
+call; numpy arrays are (M, n) with candidates along axis 0.
+
+For the Gauss-Newton metric of the neurodynamic model the objective is exposed as
+``f = ||r(x)||^2 + f_rest(x)``: r stacks the weighted quadratic terms (position, velocity,
+input, terminal position and, for problem (5), the heading written as
+2(1 - cos(a - b)) = (cos a - cos b)^2 + (sin a - sin b)^2), f_rest is the heading part
+of the navigation function of (4) (not a sum of squares).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..vehicles.base import Vehicle
+from .codegen import FAST_FLAGS, compiled, gcc_available
+
+#: padding for unused facets / cells of the free-space description
+_PAD = 1.0e3
+
+
+@dataclass(frozen=True)
+class ProblemData:
+    """Numerical data of one horizon problem instance (the CasADi parameters)."""
+
+    z0: np.ndarray  # (nx,) current state z(t)
+    target: np.ndarray  # (3,) waypoint p_i (x, y) and, for problem (5), psi_d
+    cells_A: list  # per cell, (F_k, 2) unit facet normals (or one (C, F, 2) array)
+    cells_b: list  # per cell, (F_k,) offsets
+    n_cells: int
+    f_scale: float = 1.0
+
+
+class HorizonProblem:
+    """Problem (4) (``kind='navigate'``) or (5) (``kind='terminal'``) for one vehicle."""
+
+    def __init__(self, vehicle: Vehicle, problem_cfg: dict, beta: float, kind: str = "navigate",
+                 max_cells: int = 3, max_facets: int = 8):
+        if kind not in ("navigate", "terminal"):
+            raise ValueError(f"unknown problem kind {kind!r}")
+        self.vehicle, self.kind, self.beta = vehicle, kind, float(beta)
+        self.cfg = dict(problem_cfg)
+        self.max_cells, self.max_facets = int(max_cells), int(max_facets)
+        V = vehicle
+        self.K, self.m, self.nx, self.nv = V.K, V.m, V.nx, V.nv
+        self.n = self.m * self.K
+        # NEUROPLAN_JIT=0 forces interpreted functions (the test suite sets it: a cold
+        # compile costs minutes on a fresh machine); results agree to rounding
+        self.jit = (bool(self.cfg["jit"]) and os.environ.get("NEUROPLAN_JIT", "1") != "0"
+                    and gcc_available())
+        self._build()
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def n_param(self) -> int:
+        return self.nx + 3 + self.max_cells * self.max_facets * 3 + 2
+
+    def pack(self, data: ProblemData) -> np.ndarray:
+        """ProblemData -> the CasADi parameter vector (padding unused facets and cells)."""
+        C, F = self.max_cells, self.max_facets
+        A = np.zeros((C, F, 2))
+        b = np.full((C, F), _PAD)
+        nc = int(data.n_cells)
+        if not 1 <= nc <= C:
+            raise ValueError(f"need 1..{C} cells, got {nc}")
+        for k in range(C):
+            if k < nc:
+                nf = data.cells_A[k].shape[0]
+                if nf > F:
+                    raise ValueError(f"cell with {nf} facets > max_facets {F}")
+                A[k, :nf] = data.cells_A[k]
+                b[k, :nf] = data.cells_b[k]
+                # unused facets: 0.p - PAD = -PAD, never the max
+            else:
+                b[k, :] = -_PAD  # unused cell: 0.p + PAD = +PAD, never the min
+        return np.concatenate([np.asarray(data.z0, float), np.asarray(data.target, float), A.ravel(), b.ravel(),
+                               [float(nc), float(data.f_scale)]])
+
+    # ------------------------------------------------------------------ symbolic
+    def _build(self) -> None:
+        V, K, m, nx, nv = self.vehicle, self.K, self.m, self.nx, self.nv
+        c = self.cfg
+        C, F = self.max_cells, self.max_facets
+        x = ca.SX.sym("x", self.n)
+        p = ca.SX.sym("p", self.n_param)
+        z0 = p[0:nx]
+        tgt = p[nx:nx + 3]
+        o = nx + 3
+        A = ca.reshape(p[o:o + C * F * 2], 2, C * F).T  # row-major (C*F, 2)
+        o += C * F * 2
+        bb = p[o:o + C * F]
+        o += C * F
+        n_c, f_scale = p[o], p[o + 1]
+
+        tau_max = V.tau_max
+        s = V.nu_scale
+        Q, R, P, xi = c["Q"], c["R"], c["P"], c["xi"]
+        h = V.h
+        bm = float(c["bound_margin"])
+
+        z = [z0[i] for i in range(nx)]
+        res = []  # Gauss-Newton residuals
+        g_vel, g_obs = [], []
+        zs = [ca.vertcat(*z)]
+        for k in range(K):
+            tau = [x[k * m + j] * tau_max[j] for j in range(m)]
+            z = V.rk4_step_sym(ca.vertcat(*z), ca.vertcat(*tau), h, ca)
+            zs.append(ca.vertcat(*z))
+            px, py, psi = z[0], z[1], z[2]
+            nu = z[3:]
+            res += [math.sqrt(h * Q) * (px - tgt[0]), math.sqrt(h * Q) * (py - tgt[1])]
+            res += [math.sqrt(h * R) * nu[j] / s[j] for j in range(nv)]
+            res += [math.sqrt(h * P) * x[k * m + j] for j in range(m)]
+            if self.kind == "terminal":
+                qp = math.sqrt(h * c["q_psi"])
+                res += [qp * (ca.cos(psi) - ca.cos(tgt[2])), qp * (ca.sin(psi) - ca.sin(tgt[2]))]
+            for j in range(nv):
+                # (4c) with a back-off of bound_margin (relative to s_j) so that a candidate
+                # accepted at the CNO feasibility tolerance still keeps the true bounds
+                # (a zero bound, such as the ASV's u >= 0, is not backed off: rest stays feasible)
+                bu = bm if V.nu_max[j] != 0 else 0.0
+                bl = bm if V.nu_min[j] != 0 else 0.0
+                g_vel += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
+            g_obs.append(self._G(px, py, A, bb, n_c) / c["obstacle_scale"])
+        pxK, pyK, psiK = z[0], z[1], z[2]
+        res += [math.sqrt(xi * Q) * (pxK - tgt[0]), math.sqrt(xi * Q) * (pyK - tgt[1])]
+        if self.kind == "terminal":
+            qp = math.sqrt(xi * c["q_psi"])
+            res += [qp * (ca.cos(psiK) - ca.cos(tgt[2])), qp * (ca.sin(psiK) - ca.sin(tgt[2]))]
+            f_rest = ca.SX(0)
+        else:
+            # heading part of the navigation function: xi_h (sqrt(|d|^2 + eps^2) - d.[cos, sin])
+            dx, dy = tgt[0] - pxK, tgt[1] - pyK
+            f_rest = c["xi_h"] * (ca.sqrt(dx * dx + dy * dy + c["eps_h"] ** 2) - (dx * ca.cos(psiK) + dy * ca.sin(psiK)))
+        g_term = []
+        for j, tol in V.terminal_tol:
+            # (4e) |nu_Kj| <= tol, backed off like (4c) so an accepted point keeps the true tolerance
+            g_term += [(z[3 + j] - tol) / s[j] + bm, (-z[3 + j] - tol) / s[j] + bm]
+        h_eq = [z[3 + j] / s[j] for j in V.rest_equal]
+
+        r = ca.vertcat(*res)
+        f_raw = ca.sumsqr(r) + f_rest
+        f = f_raw / f_scale
+        g = ca.vertcat(*g_vel, *g_obs, *g_term)
+        heq = ca.vertcat(*h_eq)
+        self.n_r, self.n_g, self.n_h = r.numel(), g.numel(), heq.numel()
+        self.n_gvel, self.n_gobs = len(g_vel), len(g_obs)
+        self.x_sym, self.p_sym = x, p
+        self.f_sym, self.f_raw_sym, self.g_sym, self.h_sym = f, f_raw, g, heq
+        inv_fs = 1.0 / f_scale
+        dn = ca.densify
+        self.f_fgh = ca.Function("fgh", [x, p], [f, dn(g), dn(heq)], ["x", "p"], ["f", "g", "h"])
+        self.f_raw = ca.Function("f_raw", [x, p], [f_raw])
+        grad_f = ca.gradient(f, x)
+        J_r = ca.jacobian(r, x) * ca.sqrt(inv_fs)  # residuals of the scaled objective
+        self.f_derivs = ca.Function(
+            "derivs", [x, p],
+            [f, dn(grad_f), dn(J_r), dn(g), dn(ca.jacobian(g, x)), dn(heq), dn(ca.jacobian(heq, x))],
+            ["x", "p"], ["f", "grad_f", "J_r", "g", "J_g", "h", "J_h"],
+        )
+        # Hessian of the Lagrangian f + w.g + v.h (for the regularised-Newton metric)
+        w = ca.SX.sym("w", self.n_g)
+        v = ca.SX.sym("v", self.n_h)
+        hess = ca.hessian(f + ca.dot(w, g) + (ca.dot(v, heq) if self.n_h else 0), x)[0]
+        self.f_hess = ca.Function("lag_hessian", [x, p, w, v], [dn(hess)], ["x", "p", "w", "v"], ["H"])
+        self.f_states = ca.Function("states", [x, p], [ca.horzcat(*zs).T])
+        self._maps: dict = {}
+        if self.jit:
+            # the Hessian (metric 'newton' only) stays interpreted: it is large to compile
+            self.f_fgh, self.f_derivs = compiled(self.f_fgh, FAST_FLAGS), compiled(self.f_derivs, FAST_FLAGS)
+
+    def _G(self, px, py, A, b, n_c):
+        """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1)."""
+        beta = self.beta
+        C, F = self.max_cells, self.max_facets
+        vals = []
+        for k in range(C):
+            a = [A[k * F + j, 0] * px + A[k * F + j, 1] * py - b[k * F + j] for j in range(F)]
+            vals.append(_smax(a, beta))
+        return -_smax([-v for v in vals], beta) + ca.log(n_c) / beta
+
+    # ------------------------------------------------------------------ numeric, batched
+    def _call(self, fun: ca.Function, args: list[np.ndarray], shapes: list[tuple]) -> list[np.ndarray]:
+        """Evaluate ``fun.map(M)`` through a zero-copy buffer (CasADi is column-major).
+
+        ``args`` are (M, k) arrays (candidates along axis 0), which is exactly the memory
+        layout of the mapped (k, M) inputs; output j is returned as an array of shape
+        (M, *shapes[j]) in CasADi's column-major order (callers transpose matrices).
+        """
+        M = args[0].shape[0]
+        key = (fun.name(), M)
+        if key not in self._maps:
+            self._maps[key] = fun.map(M).buffer()
+        buf, trigger = self._maps[key]
+        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
+        outs = [np.empty((M, *sh)) for sh in shapes]
+        for i, a in enumerate(ins):
+            buf.set_arg(i, memoryview(a))
+        for j, o in enumerate(outs):
+            buf.set_res(j, memoryview(o))
+        trigger()
+        return outs
+
+    def fgh(self, X: np.ndarray, pvec: np.ndarray):
+        """Scaled f (M,), g (M, n_g), h (M, n_h) for candidates X (M, n)."""
+        X = np.atleast_2d(X)
+        Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
+        f, g, h = self._call(self.f_fgh, [X, Pm], [(), (self.n_g,), (self.n_h,)])
+        return f, g, h
+
+    def derivs(self, X: np.ndarray, pvec: np.ndarray) -> dict:
+        """f, grad f, J_r, g, J_g, h, J_h for candidates X (M, n), batched along axis 0."""
+        X = np.atleast_2d(X)
+        Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
+        n = self.n
+        f, gf, Jr, g, Jg, h, Jh = self._call(
+            self.f_derivs, [X, Pm],
+            [(), (n,), (n, self.n_r), (self.n_g,), (n, self.n_g), (self.n_h,), (n, self.n_h)])
+        return {"f": f, "grad_f": gf, "J_r": Jr.transpose(0, 2, 1), "g": g, "J_g": Jg.transpose(0, 2, 1),
+                "h": h, "J_h": Jh.transpose(0, 2, 1)}
+
+    def hessian(self, X: np.ndarray, pvec: np.ndarray, W: np.ndarray, Vh: np.ndarray) -> np.ndarray:
+        """Hessian of f + w.g + v.h, (M, n, n), for candidates X (M, n) and weights W, Vh."""
+        X = np.atleast_2d(X)
+        Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
+        (H,) = self._call(self.f_hess, [X, Pm, W, Vh], [(self.n, self.n)])
+        return H.transpose(0, 2, 1)
+
+    def objective(self, x: np.ndarray, pvec: np.ndarray) -> float:
+        """Unscaled objective J of one candidate."""
+        return float(self.f_raw(x, pvec))
+
+    def states(self, x: np.ndarray, pvec: np.ndarray) -> np.ndarray:
+        """Planned states (K+1, nx) of one candidate (CasADi RK4, same as Vehicle.rollout)."""
+        return np.asarray(self.f_states(x, pvec).full())
+
+    def taus(self, x: np.ndarray) -> np.ndarray:
+        """Normalised decision vector(s) -> inputs (..., K, m) in SI units."""
+        x = np.asarray(x)
+        return x.reshape(x.shape[:-1] + (self.K, self.m)) * self.vehicle.tau_max
+
+    def to_x(self, taus: np.ndarray) -> np.ndarray:
+        """Inputs (..., K, m) -> normalised decision vector(s) (..., m*K)."""
+        taus = np.asarray(taus, float) / self.vehicle.tau_max
+        return taus.reshape(taus.shape[:-2] + (self.n,))
+
+    def violation(self, g: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """Max scaled violation per candidate: max(max g+, max |h|)."""
+        v = np.maximum(g, 0).max(axis=-1) if g.shape[-1] else np.zeros(g.shape[:-1])
+        if h.shape[-1]:
+            v = np.maximum(v, np.abs(h).max(axis=-1))
+        return v
+
+
+def _smax(a: list, beta: float):
+    """Smooth max (1/beta) ln sum exp(beta a_j), shifted by the max for stability (exact)."""
+    v = ca.vertcat(*a)
+    mx = ca.mmax(v)
+    return mx + ca.log(ca.sum1(ca.exp(beta * (v - mx)))) / beta

@@ -1,0 +1,123 @@
+"""Collaborative neurodynamic optimisation (CNO, SPEC §4.2).
+
+A population of M neurodynamic models (3) does scatter local search; particle swarm
+optimisation re-seeds their initial states between runs:
+
+1. initial states: the given warm starts (shifted previous solution, extended backup),
+   the rest uniform in Omega from the run's seeded ``numpy.random.Generator``;
+2. run every model to its equilibrium x_i (one vectorised population run);
+3. fitness F(x) = f(x) if max violation <= feas_tol, else FEAS_OFFSET + violation
+   (larger than any feasible scaled objective), so feasibility comes first;
+4. personal bests p_i, global best p_g;
+5. PSO: v_i <- w v_i + c1 r1 (p_i - x_i) + c2 r2 (p_g - x_i), x_i(0) <- P_Omega(x_i + v_i);
+6. wavelet mutation when the diversity (1/M) sum ||p_i - p_g|| falls below a threshold;
+7. stop after k_max iterations, after S iterations without improvement of the global best,
+   or when the wall-clock budget expires (then the best point found so far is returned).
+
+Each model keeps its multipliers (lam, mu) from one run to the next (a warm dual start).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..problems import HorizonProblem
+from .base import SolveResult
+from .neurodynamics import NeurodynamicModel
+
+FEAS_OFFSET = 1.0e6
+
+
+def wavelet_sigma(phi: np.ndarray, a: float) -> np.ndarray:
+    """Morlet-type wavelet sigma = a^-1/2 exp(-(phi/a)^2/2) cos(5 phi/a) (SPEC §4.2 step 5)."""
+    return a**-0.5 * np.exp(-0.5 * (phi / a) ** 2) * np.cos(5.0 * phi / a)
+
+
+class CNO:
+    def __init__(self, problem: HorizonProblem, neuro_cfg: dict, cno_cfg: dict):
+        self.problem = problem
+        self.model = NeurodynamicModel(problem, neuro_cfg)
+        c = cno_cfg
+        self.M = int(c["particles"])
+        self.k_max = int(c["max_iterations"])
+        self.S = int(c["stall_iterations"])
+        self.w, self.c1, self.c2 = float(c["w"]), float(c["c1"]), float(c["c2"])
+        self.feas_tol = float(c["feas_tol"])
+        self.div_thr = float(c["diversity_threshold"])
+        self.p_m = float(c["mutation_prob"])
+        self.g_w, self.zeta = float(c["wavelet_g"]), float(c["wavelet_zeta"])
+        self.improve_tol = float(c["improve_tol"])
+
+    def fitness(self, f: np.ndarray, viol: np.ndarray) -> np.ndarray:
+        """Feasibility-first fitness: f if feasible, else FEAS_OFFSET + violation.
+
+        Objectives are scaled per solve (problems.py, f_scale) so that the extended backup
+        has |f| <= 1; a feasible scaled objective above FEAS_OFFSET is clipped to it, so no
+        infeasible point ever beats a feasible one.
+        """
+        feas = viol <= self.feas_tol
+        fit = np.where(feas, np.minimum(f, FEAS_OFFSET), FEAS_OFFSET + np.maximum(viol, 1e-300))
+        return np.where(np.isfinite(fit), fit, np.inf)  # NaN (a numerical fault) never wins
+
+    def mutate(self, X: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+        """Wavelet mutation of the initial states (SPEC §4.2 step 5), Omega = [-1, 1]^n."""
+        a = np.exp(-np.log(self.g_w) * (1.0 - k / self.k_max) ** self.zeta + np.log(self.g_w))
+        mask = rng.random(X.shape) < self.p_m
+        phi = rng.uniform(-2.5 * a, 2.5 * a, X.shape)
+        sig = wavelet_sigma(phi, a)
+        up = X + sig * (1.0 - X)
+        down = X + sig * (X + 1.0)
+        Xm = np.where(sig > 0, up, down)
+        return np.clip(np.where(mask, Xm, X), -1.0, 1.0)
+
+    def solve(self, pvec: np.ndarray, warm: list[np.ndarray], rng: np.random.Generator,
+              budget_s: float | None = None, record: bool = False) -> SolveResult:
+        t0 = time.perf_counter()
+        deadline = None if budget_s is None else t0 + budget_s
+        M, n = self.M, self.problem.n
+        X = rng.uniform(-1.0, 1.0, (M, n))
+        for i, w0 in enumerate(warm[:M]):
+            X[i] = np.clip(w0, -1.0, 1.0)
+        V = np.zeros((M, n))
+        lam = mu = None
+        pbest = X.copy()
+        pfit = np.full(M, np.inf)
+        gbest, gfit, gf, gviol = X[0].copy(), np.inf, np.inf, np.inf
+        evals, t_neuro, stall, it = 0, 0.0, 0, 0
+        trace = None
+        timed_out = False
+        for it in range(1, self.k_max + 1):
+            res = self.model.run(X, pvec, lam, mu, record=record, deadline=deadline)
+            evals += res.evaluations
+            t_neuro += float(res.neuronal_time.sum())
+            lam, mu = res.lam, res.mu
+            fit = self.fitness(res.f, res.violation)
+            better = fit < pfit
+            pbest[better], pfit[better] = res.x[better], fit[better]
+            ib = int(np.argmin(fit))
+            if fit[ib] < gfit:
+                significant = not np.isfinite(gfit) or fit[ib] < gfit - self.improve_tol * max(1.0, abs(gfit))
+                gbest, gfit, gf, gviol = res.x[ib].copy(), float(fit[ib]), float(res.f[ib]), float(res.violation[ib])
+                if record and res.trace is not None:
+                    trace = {"t": res.trace["t"][:, ib], "x": res.trace["x"][:, ib],
+                             "lam": res.trace["lam"][:, ib], "mu": res.trace["mu"][:, ib]}
+                stall = 0 if significant else stall + 1
+            else:
+                stall += 1
+            if deadline is not None and time.perf_counter() > deadline:
+                timed_out = True
+                break
+            if stall >= self.S or it == self.k_max:
+                break
+            # PSO re-seeding of the initial states (step 4)
+            r1, r2 = rng.random((M, n)), rng.random((M, n))
+            V = self.w * V + self.c1 * r1 * (pbest - res.x) + self.c2 * r2 * (gbest - res.x)
+            X = np.clip(res.x + V, -1.0, 1.0)
+            diversity = np.linalg.norm(pbest - gbest, axis=1).mean()
+            if diversity < self.div_thr:
+                X = self.mutate(X, it, rng)
+        feasible = gviol <= self.feas_tol
+        return SolveResult(gbest, gf, bool(feasible), gviol, it, evals, t_neuro,
+                           time.perf_counter() - t0, timed_out, trace, "" if feasible else "infeasible")

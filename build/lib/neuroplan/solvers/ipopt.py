@@ -1,0 +1,116 @@
+"""Reference solver: IPOPT through CasADi (SPEC §4.5).
+
+The same horizon problems (4) and (5) as NDP, with the same discretisation and scaling
+(:class:`~neuroplan.problems.HorizonProblem`): one ``nlpsol('ipopt')`` is built per
+problem from its symbols ``x_sym``, ``p_sym``, ``f_sym`` and the constraints
+``vertcat(g_sym, h_sym)`` with bounds ``[-inf]*n_g + [0]*n_h <= . <= 0`` and
+``-1 <= x <= 1`` (the box Omega), and reused across receding-horizon steps (the current
+state, waypoint, cells and objective scale are parameters).
+
+:meth:`IpoptSolver.solve`:
+
+* the primary start is the shifted previous solution ``warm[-1]`` when the Procedure
+  provides more than one warm start, else ``warm[0]`` (the extended backup);
+* with ``ipopt.multistart = S > 0``, S more starts ``rng.uniform(-1, 1, n)`` follow (from the
+  run's seeded generator, so a run is reproducible);
+* every IPOPT result *and every provided warm start itself* is a candidate; all candidates
+  are evaluated together by ``problem.fgh`` and judged feasible when
+  ``problem.violation <= cno.feas_tol`` (the same test as CNO's); the best feasible one
+  (least scaled objective) wins, else the least violated one;
+* ``ipopt.max_wall_time`` limits each NLP solve to ``ipopt.budget_s``; the remaining
+  starts of a multistart are skipped once ``budget_s`` (the per-solve budget the
+  Procedure passes) is spent, and ``timed_out`` is reported.
+
+IPOPT itself is deterministic, so a solve depends only on its inputs and the generator
+state (up to a wall-time limit being hit). ``record`` is accepted for interface
+compatibility; IPOPT has no neuronal transients, so ``trace`` stays None.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..problems import HorizonProblem
+from .base import SolveResult
+
+
+class IpoptSolver:
+    """IPOPT on one :class:`HorizonProblem` (navigation (4) or terminal (5))."""
+
+    def __init__(self, problem: HorizonProblem, resolved: dict):
+        self.problem = problem
+        cfg = resolved["ipopt"]
+        self.multistart = int(cfg["multistart"])
+        self.feas_tol = float(resolved["cno"]["feas_tol"])
+        self.budget_s = float(cfg["budget_s"])
+        P = problem
+        self.n, self.n_g, self.n_h = P.n, P.n_g, P.n_h
+        nlp = {"x": P.x_sym, "p": P.p_sym, "f": P.f_sym, "g": ca.vertcat(P.g_sym, P.h_sym)}
+        opts = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": int(cfg["max_iter"]),
+            "ipopt.tol": float(cfg["tol"]),
+            "ipopt.max_wall_time": self.budget_s,
+            "error_on_fail": False,
+        }
+        self.nlp = ca.nlpsol("ipopt", "ipopt", nlp, opts)
+        self.lbg = np.concatenate([np.full(self.n_g, -np.inf), np.zeros(self.n_h)])
+        self.ubg = np.zeros(self.n_g + self.n_h)
+
+    def _run(self, x0: np.ndarray, pvec: np.ndarray) -> tuple[np.ndarray, int, str]:
+        """One IPOPT solve from x0: (x, iterations, return status)."""
+        sol = self.nlp(x0=x0, p=pvec, lbx=-1.0, ubx=1.0, lbg=self.lbg, ubg=self.ubg)
+        st = self.nlp.stats()
+        x = np.clip(np.asarray(sol["x"].full(), float).ravel(), -1.0, 1.0)
+        return x, int(st.get("iter_count", 0)), str(st.get("return_status", ""))
+
+    def solve(self, pvec: np.ndarray, warm: list[np.ndarray], rng: np.random.Generator,
+              budget_s: float | None = None, record: bool = False) -> SolveResult:
+        t0 = time.perf_counter()
+        P, n = self.problem, self.n
+        pvec = np.asarray(pvec, float)
+        warm = [np.clip(np.asarray(w, float).ravel(), -1.0, 1.0) for w in warm]
+        if warm:
+            primary = warm[-1] if len(warm) > 1 else warm[0]
+        else:
+            primary = np.zeros(n)
+        starts = [primary] + [rng.uniform(-1.0, 1.0, n) for _ in range(max(0, self.multistart))]
+        cands: list[np.ndarray] = list(warm)
+        iters, evals, timed_out = 0, 0, False
+        for k, x0 in enumerate(starts):
+            if k > 0 and budget_s is not None and time.perf_counter() - t0 > budget_s:
+                timed_out = True
+                break
+            x, it, status = self._run(x0, pvec)
+            iters += it
+            evals += 1
+            if "Wall" in status or "CPU" in status:
+                timed_out = True
+            if np.all(np.isfinite(x)):
+                cands.append(x)
+        if not cands:
+            cands = [primary]
+        X = np.array(cands)
+        ib, f, viol, feasible = best_candidate(P, X, pvec, self.feas_tol)
+        return SolveResult(X[ib].copy(), f, feasible, viol, iters, evals, 0.0,
+                           time.perf_counter() - t0, timed_out, None, "" if feasible else "infeasible")
+
+
+def best_candidate(P: HorizonProblem, X: np.ndarray, pvec: np.ndarray, feas_tol: float):
+    """Index, scaled objective, violation and feasibility of the best of candidates X (k, n):
+    the least objective among those with violation <= feas_tol, else the least violated."""
+    f, g, h = P.fgh(X, pvec)
+    viol = P.violation(g, h)
+    f = np.where(np.isfinite(f), f, np.inf)
+    viol = np.where(np.isfinite(viol), viol, np.inf)
+    feas = viol <= feas_tol
+    ib = int(np.flatnonzero(feas)[np.argmin(f[feas])]) if feas.any() else int(np.argmin(viol))
+    return ib, float(f[ib]), float(viol[ib]), bool(feas[ib])
+
+
+__all__ = ["IpoptSolver", "best_candidate"]

@@ -1,0 +1,345 @@
+"""Independent re-check of finished runs (SPEC §5): ``neuroplan verify RUN_DIR...``.
+
+Nothing here reuses the planner's feasibility code (no geometry/problems/procedure modules,
+no smooth constraint G, no inflated obstacles, no corridors).  From the run folder alone
+(config.yaml + trajectory.csv, read by :func:`neuroplan.results.read_run`) it rebuilds the
+terrain and the vehicle model and checks:
+
+(a) **dynamics** — every row k < n−1 is integrated with its input τ_k over [t_k, t_{k+1})
+    by a classical RK4 written here, with :data:`FINE_SUBSTEPS` = 10 equal sub-steps per row
+    and the model's ODE right-hand side ``vehicle.f``; the result must match row k+1 within
+    :data:`DYNAMICS_TOL` = 1e-4 of the state scale (positions per 1 m, heading per 1 rad,
+    wrapped, velocities per nu_scale = max(|nu_min|, |nu_max|)).  Times must increase
+    strictly, and row 0 must be the configured start (``terrain.starts[run.start]``) at rest
+    (ν(0) = 0, SPEC §4.3), within the same tolerance.
+(b) **collisions** — at the 10 fine-integration points of every row interval (the row's
+    own state and 9 interior points) and at the final row, the footprint disc is outside
+    every *uninflated* obstacle and inside the box (shapely distances; the signed clearance
+    must be ≥ −:data:`COLLISION_TOL_M`).
+(c) **bounds** — the largest |τ_j|/τ_max_j over the executed rows (the last row's input is
+    never executed and is ignored) and the largest one-sided velocity ratio over all rows
+    (positive values per nu_max, negative per |nu_min|; where nu_min = 0 any negative value
+    is a violation, reported as 1 + |value|/nu_scale).  A ratio above 1 + :data:`BOUND_TOL`
+    fails — except for runs of planner ``dsp``, the paper's baseline that is *known* to break
+    bounds (SPEC §4.4): there the ratios are reported and the check is marked
+    ``reported``, not failed, so that its violations are shown rather than hidden.
+(d) **arrival** — the SPEC §3 success test on the final row: ‖p − p_d‖ ≤
+    procedure.success_pos, |wrap(ψ − ψ_d)| ≤ procedure.success_psi and every |ν_j| ≤
+    procedure.rest_frac · nu_scale_j.
+
+Velocity bounds are checked at the rows (the sub-step samples, where (4c) is imposed), not
+at the fine points in between.  :func:`verify_command` prints one table row per run and
+returns 1 if any run fails any check, else 0; a path that is not a run or experiment
+folder raises :class:`~neuroplan.config.ConfigError` (the CLI exits 2).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from .config import ConfigError, terrain_from_resolved, vehicle_from_resolved
+from .results import COMPLETE_MARKER, Run, complete_run_dirs, is_complete, read_run
+
+#: max dynamics error relative to the state scale (SPEC §5)
+DYNAMICS_TOL = 1e-4
+#: RK4 sub-steps per trajectory row for the fine integration, and dense points per row
+FINE_SUBSTEPS = 10
+#: a bound ratio above 1 + BOUND_TOL fails the bound check
+BOUND_TOL = 1e-9
+#: clearance (m) below −COLLISION_TOL_M is a collision (touching is allowed)
+COLLISION_TOL_M = 1e-9
+#: planners whose bound violations are reported, not failed (SPEC §4.4)
+BOUNDS_REPORTED_PLANNERS = ("dsp",)
+
+
+@dataclass
+class VerifyResult:
+    """Outcome of the four SPEC §5 checks on one run folder."""
+
+    run_id: str
+    path: Path
+    planner: str
+    n_rows: int
+    # (a) dynamics
+    dynamics_error: float = float("nan")  # max error / state scale over rows
+    dynamics_row: int = -1  # row k whose integration misses row k+1 the most
+    start_error: float = float("nan")  # row 0 vs configured start at rest, / state scale
+    dynamics_ok: bool = False
+    # (b) collisions
+    min_clearance_m: float = float("nan")
+    min_clearance_t_s: float = float("nan")
+    collisions_ok: bool = False
+    # (c) bounds
+    max_input_ratio: float = float("nan")
+    max_velocity_ratio: float = float("nan")
+    bounds_status: str = "fail"  # pass | fail | reported
+    # (d) arrival
+    final_position_error_m: float = float("nan")
+    final_heading_error_rad: float = float("nan")
+    final_rest_ratio: float = float("nan")  # max |nu_j| / nu_scale_j on the final row
+    arrived: bool = False
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def bounds_ok(self) -> bool:
+        return self.bounds_status != "fail"
+
+    @property
+    def ok(self) -> bool:
+        return self.dynamics_ok and self.collisions_ok and self.bounds_ok and self.arrived
+
+    @property
+    def verdict(self) -> str:
+        failed = [name for name, good in (("dynamics", self.dynamics_ok), ("collisions", self.collisions_ok),
+                                          ("bounds", self.bounds_ok), ("arrival", self.arrived)) if not good]
+        if failed:
+            return "FAIL(" + ",".join(failed) + ")"
+        return "PASS(bounds reported)" if self.bounds_status == "reported" else "PASS"
+
+
+# ============================================================================ checks
+def _wrap(a):
+    return (np.asarray(a, float) + math.pi) % (2 * math.pi) - math.pi
+
+
+def _rk4(vehicle, z: np.ndarray, tau: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """One classical RK4 step of ``vehicle.f`` per row (z (n, nx), tau (n, m), h (n, 1))."""
+    f = vehicle.f
+    k1 = f(z, tau)
+    k2 = f(z + 0.5 * h * k1, tau)
+    k3 = f(z + 0.5 * h * k2, tau)
+    k4 = f(z + h * k3, tau)
+    return z + h * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
+
+
+def _state_scale(vehicle) -> np.ndarray:
+    nu_scale = np.maximum(np.abs(np.asarray(vehicle.nu_min, float)), np.abs(np.asarray(vehicle.nu_max, float)))
+    return np.concatenate([[1.0, 1.0, 1.0], nu_scale])
+
+
+def _state_error(vehicle, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-row max |a − b| / scale (heading difference wrapped); NaN -> inf."""
+    d = np.abs(a - b)
+    d[:, 2] = np.abs(_wrap(a[:, 2] - b[:, 2]))
+    e = np.max(d / _state_scale(vehicle), axis=1)
+    return np.where(np.isnan(e), np.inf, e)
+
+
+def _fine_integration(vehicle, t: np.ndarray, z: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(end states of every row interval (n−1, nx), dense points (N, nx), their times (N,))."""
+    n = len(t)
+    if n < 2:
+        return np.empty((0, z.shape[1])), z.copy(), t.copy()
+    dt = np.diff(t)
+    h = (dt / FINE_SUBSTEPS)[:, None]
+    zk = z[:-1].copy()
+    uk = tau[:-1]
+    pts = np.empty((n - 1, FINE_SUBSTEPS, z.shape[1]))
+    for j in range(FINE_SUBSTEPS):
+        pts[:, j] = zk
+        zk = _rk4(vehicle, zk, uk, h)
+    times = t[:-1, None] + np.arange(FINE_SUBSTEPS)[None, :] * h
+    dense = np.vstack([pts.reshape(-1, z.shape[1]), z[-1:]])
+    dense_t = np.concatenate([times.reshape(-1), t[-1:]])
+    return zk, dense, dense_t
+
+
+def _clearances_m(terrain, footprint_m: float, xy: np.ndarray) -> np.ndarray:
+    """Signed distance from the footprint disc to the uninflated obstacles and the box edges."""
+    x, y = xy[:, 0], xy[:, 1]
+    pts = shapely.points(x, y)
+    xmin, xmax, ymin, ymax = terrain.box
+    box = shapely.box(xmin, ymin, xmax, ymax)
+    in_box = shapely.contains_xy(box, x, y)
+    to_edge = shapely.distance(box.exterior, pts)
+    clear = np.where(in_box, to_edge, -to_edge)
+    for verts in terrain.obstacles:
+        obstacle = shapely.Polygon(verts)
+        outside = shapely.distance(obstacle, pts)
+        inside = shapely.contains_xy(obstacle, x, y)
+        if np.any(inside):
+            outside = np.where(inside, -shapely.distance(obstacle.boundary, pts), outside)
+        clear = np.minimum(clear, outside)
+    return clear - footprint_m
+
+
+def _velocity_ratio(nu: np.ndarray, nu_min: np.ndarray, nu_max: np.ndarray) -> float:
+    """Largest one-sided velocity bound ratio (see the module docstring)."""
+    worst = 0.0
+    for j in range(nu.shape[1]):
+        col = nu[:, j]
+        if np.any(np.isnan(col)):
+            return float("nan")
+        scale = max(abs(nu_min[j]), abs(nu_max[j]))
+        pos = col[col > 0]
+        neg = -col[col < 0]
+        if pos.size:
+            worst = max(worst, float(pos.max()) / nu_max[j])
+        if neg.size:
+            if nu_min[j] < 0:
+                worst = max(worst, float(neg.max()) / -nu_min[j])
+            else:
+                worst = max(worst, 1.0 + float(neg.max()) / scale)
+    return worst
+
+
+def verify_run(run: str | os.PathLike | Run) -> VerifyResult:
+    """Run the four SPEC §5 checks on one complete run folder (path or :class:`Run`)."""
+    from .vehicles import make_vehicle
+
+    if not isinstance(run, Run):
+        run = read_run(run)
+    cfg = run.config
+    terrain = terrain_from_resolved(cfg)
+    vehicle = make_vehicle(vehicle_from_resolved(cfg))
+    planner = str(cfg["run"]["planner"])
+    res = VerifyResult(run.run_id, run.path, planner, len(run.trajectory))
+    cols = ["t", *vehicle.state_names, *vehicle.input_names]
+    if list(run.trajectory.columns) != cols:
+        raise ConfigError(run.path / "trajectory.csv", "columns", f"expected exactly {','.join(cols)} for {vehicle.model}")
+    arr = run.trajectory.to_numpy(float)
+    t, z, tau = arr[:, 0], arr[:, 1:1 + vehicle.nx], arr[:, 1 + vehicle.nx:]
+    nu_min, nu_max = np.asarray(vehicle.nu_min, float), np.asarray(vehicle.nu_max, float)
+    tau_max = np.asarray(vehicle.tau_max, float)
+    nu_scale = np.maximum(np.abs(nu_min), np.abs(nu_max))
+
+    # (a) dynamics ------------------------------------------------------------------
+    start = np.asarray(cfg["terrain"]["starts"][int(cfg["run"]["start"])], float)
+    z0 = np.concatenate([start, np.zeros(vehicle.nv)])
+    res.start_error = float(_state_error(vehicle, z[:1], z0[None])[0])
+    finite_times = bool(np.all(np.isfinite(t)))
+    increasing = bool(np.all(np.diff(t) > 0)) if finite_times else False
+    if not increasing:
+        res.messages.append("dynamics: times are not finite and strictly increasing")
+        res.dynamics_error = math.inf
+        dense, dense_t = z.copy(), t.copy()
+    else:
+        z_end, dense, dense_t = _fine_integration(vehicle, t, z, tau)
+        if len(t) >= 2:
+            err = _state_error(vehicle, z_end, z[1:])
+            k = int(np.argmax(err))
+            res.dynamics_error, res.dynamics_row = float(err[k]), k
+        else:
+            res.dynamics_error = 0.0
+    res.dynamics_ok = bool(increasing and res.dynamics_error <= DYNAMICS_TOL and res.start_error <= DYNAMICS_TOL)
+    if increasing and not res.dynamics_error <= DYNAMICS_TOL:
+        res.messages.append(f"dynamics: row {res.dynamics_row} integrated over its interval misses row "
+                            f"{res.dynamics_row + 1} by {res.dynamics_error:.3g} (tolerance {DYNAMICS_TOL:g})")
+    if not res.start_error <= DYNAMICS_TOL:
+        res.messages.append(f"dynamics: row 0 is not the configured start at rest (error {res.start_error:.3g})")
+
+    # (b) collisions ----------------------------------------------------------------
+    finite = np.all(np.isfinite(dense[:, :2]), axis=1)
+    if not np.all(finite):
+        res.messages.append("collisions: non-finite positions")
+        res.min_clearance_m = -math.inf
+    else:
+        clear = _clearances_m(terrain, vehicle.footprint, dense[:, :2])
+        i = int(np.argmin(clear))
+        res.min_clearance_m, res.min_clearance_t_s = float(clear[i]), float(dense_t[i])
+    res.collisions_ok = bool(res.min_clearance_m >= -COLLISION_TOL_M)
+    if not res.collisions_ok and math.isfinite(res.min_clearance_m):
+        res.messages.append(f"collisions: footprint overlaps an obstacle or the box edge by "
+                            f"{-res.min_clearance_m:.3g} m at t = {res.min_clearance_t_s:.4g} s")
+
+    # (c) bounds --------------------------------------------------------------------
+    executed = tau[:-1]
+    if executed.size == 0:
+        res.max_input_ratio = 0.0
+    elif np.any(np.isnan(executed)):
+        res.max_input_ratio = math.nan
+    else:
+        res.max_input_ratio = float(np.max(np.abs(executed) / tau_max))
+    res.max_velocity_ratio = _velocity_ratio(z[:, 3:], nu_min, nu_max)
+    within = res.max_input_ratio <= 1.0 + BOUND_TOL and res.max_velocity_ratio <= 1.0 + BOUND_TOL
+    if within:
+        res.bounds_status = "pass"
+    elif planner in BOUNDS_REPORTED_PLANNERS:
+        res.bounds_status = "reported"
+        res.messages.append(f"bounds (reported, planner {planner}): max input ratio {res.max_input_ratio:.4g}, "
+                            f"max velocity ratio {res.max_velocity_ratio:.4g}")
+    else:
+        res.bounds_status = "fail"
+        res.messages.append(f"bounds: max input ratio {res.max_input_ratio:.6g}, "
+                            f"max velocity ratio {res.max_velocity_ratio:.6g} (limit 1)")
+
+    # (d) arrival -------------------------------------------------------------------
+    proc = cfg["procedure"]
+    goal = np.asarray(cfg["terrain"]["goal"], float)
+    zf = z[-1]
+    res.final_position_error_m = float(math.hypot(zf[0] - goal[0], zf[1] - goal[1]))
+    res.final_heading_error_rad = float(abs(_wrap(zf[2] - goal[2])))
+    res.final_rest_ratio = float(np.max(np.abs(zf[3:]) / nu_scale))
+    res.arrived = bool(res.final_position_error_m <= float(proc["success_pos"])
+                       and res.final_heading_error_rad <= float(proc["success_psi"])
+                       and res.final_rest_ratio <= float(proc["rest_frac"]))
+    if not res.arrived:
+        res.messages.append(f"arrival: final position error {res.final_position_error_m:.3g} m "
+                            f"(<= {proc['success_pos']:g}), heading error {res.final_heading_error_rad:.3g} rad "
+                            f"(<= {proc['success_psi']:g}), speed {res.final_rest_ratio:.3g} of bound "
+                            f"(<= {proc['rest_frac']:g})")
+    return res
+
+
+# ============================================================================ command
+def collect_run_dirs(paths: list[Path]) -> list[Path]:
+    """Run folders named by ``paths``: a run folder itself, or every complete run folder
+    directly inside an experiment folder.  ``ConfigError`` for anything else."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if not p.exists():
+            raise ConfigError(p, "run_dir", "does not exist")
+        if not p.is_dir():
+            raise ConfigError(p, "run_dir", "not a folder (expected a run folder or an experiment folder)")
+        if is_complete(p):
+            out.append(p)
+            continue
+        inside = complete_run_dirs(p)
+        if not inside:
+            if (p / COMPLETE_MARKER).exists():
+                raise ConfigError(p, "run_dir", "a temporary folder (name starts with '.'), not a run folder")
+            raise ConfigError(p, "run_dir", "not a run folder (no COMPLETE marker) and no complete run folders inside")
+        out.extend(inside)
+    seen: set[Path] = set()
+    unique = []
+    for p in out:
+        key = p.resolve()
+        if key not in seen:
+            seen.add(key)
+            unique.append(p)
+    return unique
+
+
+def _fmt(v: float, spec: str) -> str:
+    return "nan" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def format_table(results: list[VerifyResult]) -> str:
+    """The verify table: run id, dynamics error, min clearance, bound ratios, arrived, verdict."""
+    head = ("run", "dyn_err", "min_clear_m", "max_in_ratio", "max_vel_ratio", "arrived", "verdict")
+    rows = [(r.run_id, _fmt(r.dynamics_error, ".2e"), _fmt(r.min_clearance_m, ".4f"), _fmt(r.max_input_ratio, ".4f"),
+             _fmt(r.max_velocity_ratio, ".4f"), "yes" if r.arrived else "no", r.verdict) for r in results]
+    widths = [max(len(x) for x in col) for col in zip(head, *rows, strict=True)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip() for row in (head, *rows)]
+    return "\n".join(lines)
+
+
+def verify_command(paths: list[Path]) -> int:
+    """``neuroplan verify``: check every run named by ``paths``, print the table (and the
+    reason of every failure or reported violation), return 1 on any failure, else 0."""
+    dirs = collect_run_dirs(list(paths))
+    runs = [read_run(d) for d in dirs]  # malformed folders raise before anything is printed
+    results = [verify_run(r) for r in runs]
+    print(format_table(results))
+    for r in results:
+        for m in r.messages:
+            print(f"{r.run_id}: {m}")
+    n_bad = sum(not r.ok for r in results)
+    print(f"{len(results)} run(s) verified, {n_bad} failed")
+    return 1 if n_bad else 0
