@@ -29,12 +29,12 @@ from neuroplan.config import (
     resolve_case,
     vehicle_from_resolved,
 )
-from neuroplan.world.geometry import Cell
-from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.planners.procedure import cells_data
+from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.solvers.cno import CNO
 from neuroplan.solvers.ipopt import IpoptSolver
 from neuroplan.vehicles import make_vehicle
+from neuroplan.world.geometry import Cell
 
 TARGET = np.array([0.5, 0.0, 0.0])  # 0.5 m straight ahead; goal heading 0 for problem (5)
 REL_TOL = 1e-3

@@ -23,16 +23,16 @@ from hypothesis import strategies as st
 from hypothesis.errors import InvalidArgument
 
 from neuroplan.config import (
-    data_root,
     ConfigError,
+    data_root,
     experiment_from_dict,
     load_defaults,
     parse_yaml_text,
     terrain_from_dict,
     vehicle_from_dict,
 )
-from neuroplan.world.gridpath import check_grid_size
 from neuroplan.vehicles import make_vehicle
+from neuroplan.world.gridpath import check_grid_size
 
 pytestmark = pytest.mark.filterwarnings("error")
 FUZZ = settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", 200)), deadline=None, suppress_health_check=[HealthCheck.too_slow])

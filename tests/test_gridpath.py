@@ -12,7 +12,13 @@ import yaml
 
 from neuroplan.config import ConfigError, load_defaults, load_terrain, load_vehicle
 from neuroplan.world.geometry import G_numpy, cells_for_waypoint, segment_visible, visible_from
-from neuroplan.world.gridpath import SNAP_CELLS, plan_route, plan_routes, select_waypoints, waypoint_radii
+from neuroplan.world.gridpath import (
+    SNAP_CELLS,
+    plan_route,
+    plan_routes,
+    select_waypoints,
+    waypoint_radii,
+)
 
 GEOM = load_defaults()["geometry"]
 TERRAINS = "abcde"

@@ -14,11 +14,11 @@ from neuroplan.config import (
     resolve_case,
     vehicle_from_resolved,
 )
-from neuroplan.world.geometry import Cell
-from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.planners.procedure import cells_data
+from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.solvers.ipopt import IpoptSolver
 from neuroplan.vehicles import make_vehicle
+from neuroplan.world.geometry import Cell
 
 
 @pytest.fixture(scope="module")

@@ -32,17 +32,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from neuroplan.planners import procedure
 from neuroplan.config import (
     Experiment,
+    case_seed,
     load_terrain,
     load_vehicle,
     resolve_case,
     run_id,
     vehicle_from_resolved,
 )
-from neuroplan.problems import HorizonProblem
+from neuroplan.planners import procedure
+from neuroplan.planners.dsp import run_dsp
 from neuroplan.planners.procedure import RunOutput, run_procedure
+from neuroplan.problems import HorizonProblem
 from neuroplan.results import (
     STEPS_COLUMNS,
     TRAJECTORY_COLUMNS,
@@ -51,9 +53,7 @@ from neuroplan.results import (
     to_plain,
     write_run_folder,
 )
-from neuroplan.config import case_seed
 from neuroplan.solvers import make_solver_factory
-from neuroplan.planners.dsp import run_dsp
 from neuroplan.vehicles import Vehicle, make_vehicle
 from neuroplan.verify import VerifyResult, verify_run
 

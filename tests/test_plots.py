@@ -24,7 +24,7 @@ from neuroplan.config import (
     terrain_from_resolved,
     vehicle_from_resolved,
 )
-from neuroplan.world.gridpath import plan_routes
+from neuroplan.experiments.driver import run_case
 from neuroplan.plots.figures import (
     figure_neurons,
     figure_timeseries,
@@ -34,8 +34,8 @@ from neuroplan.plots.figures import (
 )
 from neuroplan.plots.tables import TABLE1_COLUMNS, table1_frame
 from neuroplan.results import read_run
-from neuroplan.experiments.driver import run_case
 from neuroplan.vehicles import make_vehicle
+from neuroplan.world.gridpath import plan_routes
 
 CASES = [("a", "uwv", 10.0), ("d", "asv", 24.0)]
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from neuroplan.config import load_defaults, load_vehicle
-from neuroplan.world.geometry import Cell, G_numpy
-from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.planners.procedure import cells_data
+from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.vehicles import make_vehicle
+from neuroplan.world.geometry import Cell, G_numpy
 
 D = load_defaults()
 

@@ -11,10 +11,14 @@ import pandas as pd
 import pytest
 import yaml
 
-from neuroplan.config import terrain_from_resolved
-from neuroplan.results import io as results
-from neuroplan.results import metrics
-from neuroplan.config import Experiment, load_terrain, load_vehicle, resolve_case, run_id
+from neuroplan.config import (
+    Experiment,
+    load_terrain,
+    load_vehicle,
+    resolve_case,
+    run_id,
+    terrain_from_resolved,
+)
 from neuroplan.results import (
     COMPLETE_MARKER,
     STEPS_COLUMNS,
@@ -23,12 +27,14 @@ from neuroplan.results import (
     compute_metrics,
     input_ratios,
     is_complete,
+    metrics,
     read_run,
     rebuild_metrics_csv,
     success_mask,
     velocity_ratios,
     write_run_folder,
 )
+from neuroplan.results import io as results
 from neuroplan.vehicles import make_vehicle
 
 

@@ -15,11 +15,11 @@ from neuroplan.config import (
     resolve_case,
     vehicle_from_resolved,
 )
-from neuroplan.world.geometry import Cell
-from neuroplan.problems import HorizonProblem, ProblemData
-from neuroplan.planners.procedure import cells_data
 from neuroplan.planners.dsp import CommandModel, horizon_cost, kinematic_rollout, run_dsp
+from neuroplan.planners.procedure import cells_data
+from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.vehicles import make_vehicle
+from neuroplan.world.geometry import Cell
 
 
 def _resolved(tmp: Path, terrain: str, vehicle: str, start: int = 0, Tp: float | None = None) -> dict:

@@ -20,8 +20,8 @@ import pytest
 import yaml
 
 from neuroplan.config import ConfigError
-from neuroplan.results import is_complete
 from neuroplan.experiments.sweep import SWEEP_CSV, SWEEP_PNG, TIMING_COLUMNS, load_sweep, run_sweep
+from neuroplan.results import is_complete
 
 GRID4 = {"dsp.n": [5, 7], "seeds": [0, 1]}
 

@@ -13,7 +13,6 @@ import numpy as np
 
 from ..config import ConfigError, vehicle_from_resolved
 
-
 #: runs the bank is recorded from: (terrain, vehicle, start, problems kept)
 BANK_RUNS = (("a", "uwv", 0, 10), ("a", "uwv", 1, 10), ("b", "uwv", 0, 10), ("b", "uwv", 1, 10),
              ("d", "asv", 0, 20), ("d", "asv", 1, 20))
@@ -52,8 +51,8 @@ def _resolved_case(terrain: str, vehicle: str, start: int, planner: str = "ipopt
 
 def record_run(resolved: dict) -> list[dict]:
     """Run Procedure 1 with ``resolved``'s planner and return every horizon problem it posed."""
-    from ..planners.procedure import run_procedure
     from ..config import case_seed
+    from ..planners.procedure import run_procedure
     from ..solvers import make_solver_factory
 
     inner = make_solver_factory(resolved)

@@ -14,7 +14,6 @@ import pandas as pd
 from ..config import ConfigError, vehicle_from_resolved
 from .bank import Bank, primary_start
 
-
 SOLVERS = ("cno", "ipopt_warm", "ipopt_multi10", "slsqp_warm")
 
 

@@ -9,7 +9,6 @@ import pandas as pd
 
 from .harness import SOLVERS
 
-
 GAP_TOL = 1e-3
 
 

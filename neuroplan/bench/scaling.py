@@ -11,8 +11,8 @@ import pandas as pd
 
 from ..config import vehicle_from_resolved
 from .bank import Bank, _resolved_case
-from .report import GAP_TOL
 from .harness import SOLVE, _n_facets, _Problems, _rng, apply_settings, judge, solve_cno
+from .report import GAP_TOL
 
 
 def _resize_warm(warm: np.ndarray, n_old: int, n_new: int) -> np.ndarray:
@@ -84,8 +84,8 @@ def scaling_table(raw: pd.DataFrame) -> pd.DataFrame:
 
 def end_to_end(cases=(("a", "uwv", 0), ("d", "asv", 0)), log=print, settings: dict | None = None) -> pd.DataFrame:
     """Wall time of full NDP runs (Procedure 1 with CNO, default settings), one per vehicle."""
-    from ..planners.procedure import run_procedure
     from ..config import case_seed
+    from ..planners.procedure import run_procedure
     from ..solvers import make_solver_factory
     rows = []
     for terrain, vehicle, start in cases:

@@ -24,7 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError, Experiment, case_seed, load_defaults, load_experiment, resolve_case, run_id
+from ..config import (
+    ConfigError,
+    Experiment,
+    case_seed,
+    load_defaults,
+    load_experiment,
+    resolve_case,
+    run_id,
+)
 from ..results import compute_metrics, is_complete, rebuild_metrics_csv, write_run_folder
 from .executors import abandon, executor_workers, make_executor
 
@@ -35,8 +43,8 @@ EXIT_INTERRUPTED = 130
 def expand_cases(exp: Experiment, extra_overrides: dict | None = None) -> list[dict]:
     """Every case of the grid as a resolved run config, validated."""
     from ..config import vehicle_from_resolved
-    from ..world.gridpath import plan_routes
     from ..vehicles import make_vehicle
+    from ..world.gridpath import plan_routes
 
     defaults = load_defaults()
     cases = []
