@@ -122,6 +122,35 @@ def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and 
     raise typer.Exit(code)
 
 
+@app.command()
+def animate(run_dir: Path = typer.Argument(..., help="a run folder (with plans.npz)"),
+            out: Optional[Path] = typer.Option(None, "--out", help="GIF or MP4 file (default RUN_DIR/animation.gif; "
+                                               ".mp4 needs ffmpeg)"),
+            fps: Optional[int] = typer.Option(None, "--fps", help="frames (receding-horizon steps) per second "
+                                              "(default: configs/plots.yaml)")) -> None:
+    """Animate one run step by step: terrain, cells, vehicle, trail, each plan and its backup."""
+    from .plots.animate import animate_run
+    try:
+        res = animate_run(run_dir, out, fps)
+    except ConfigError as exc:
+        _fail(exc)
+    print(f"{res.path} ({res.frames} frames for {res.steps} steps, {res.width}x{res.height} px, "
+          f"{res.bytes / 1e6:.2f} MB, {res.seconds:.1f} s)")
+    raise typer.Exit(0)
+
+
+@app.command()
+def report(results_dir: Path = typer.Argument(..., help="experiment folder, e.g. results/paper")) -> None:
+    """Write RESULTS_DIR/report.html: grid, sortable metrics, verification, figures, animations."""
+    from .plots.report import write_report
+    try:
+        path = write_report(results_dir)
+    except ConfigError as exc:
+        _fail(exc)
+    print(path)
+    raise typer.Exit(0)
+
+
 def main() -> None:
     try:
         app()

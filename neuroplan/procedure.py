@@ -34,6 +34,7 @@ import shapely
 from .config import Terrain, terrain_from_resolved, vehicle_from_resolved
 from .geometry import cells_for_waypoint, segment_visible
 from .gridpath import Route, plan_route
+from .plans import PlanRecorder
 from .problems import HorizonProblem, ProblemData
 from .solvers.cno import SolveResult
 from .vehicles import Vehicle, make_vehicle
@@ -64,6 +65,7 @@ class RunOutput:
     route: Route
     wall_time_s: float
     extra: dict = field(default_factory=dict)
+    plans: dict = field(default_factory=dict)  # plans.npz content (neuroplan.plans)
 
 
 class SafetyChecker:
@@ -186,6 +188,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     neurons: dict = {}
     n_solves = 0
     record_n = int(prc["record_solves"])
+    plans = PlanRecorder(V, route, resolved["run"]["planner"])
     phase = "navigation"
     success_prev = False
     eps_t = 1e-9
@@ -280,6 +283,11 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
         steps.append(StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, accepted, obj, solve_time,
                                 res.iterations, res.evaluations, float(res.violation), recovering, reason,
                                 bool(getattr(res, "timed_out", False))))
+        # plans.npz: the solver's point rolled out (also when rejected) and the extended backup
+        p_tau = prob.taus(x_star) if x_star is not None else None
+        with np.errstate(all="ignore"):
+            p_z = V.rollout(z, p_tau) if p_tau is not None else None
+        plans.add(t, phase, steps[-1].waypoint, accepted, recovering, p_z, p_tau, bk_z, bk_tau, cells, solve_time)
         # 4. execute Tc; the rest becomes the new backup
         hist_tau.extend(use_tau[:ne])
         hist_z.extend(use_z[1:ne + 1])
@@ -299,4 +307,4 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     traj = pd.DataFrame(np.column_stack([tt, Z, U]), columns=["t", *V.state_names, *V.input_names])
     steps_df = pd.DataFrame([s.__dict__ for s in steps]) if steps else pd.DataFrame(
         columns=list(StepRecord.__dataclass_fields__))
-    return RunOutput(traj, steps_df, neurons, route, time.perf_counter() - t_wall)
+    return RunOutput(traj, steps_df, neurons, route, time.perf_counter() - t_wall, plans=plans.arrays())

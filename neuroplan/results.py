@@ -10,6 +10,8 @@ A run folder ``results/<experiment>/<run_id>/`` holds::
     steps.csv        one row per receding-horizon step: ``t,phase,waypoint,accepted,objective,
                      solve_time_s,iterations,evaluations,max_violation`` (+ optional extras)
     neurons.npz      transient neuronal states (``np.savez_compressed``, no pickles)
+    plans.npz        per step the plan and the extended backup on [t, t+T], accepted or not,
+                     and the cells used (revision 2; keys in :mod:`neuroplan.plans`)
     metrics.json     see :func:`compute_metrics` (NaN/inf stored as JSON ``null``)
     COMPLETE         marker, written last: a folder is complete iff it exists
 
@@ -218,13 +220,14 @@ def _neurons_bytes(neurons: dict[str, np.ndarray]) -> bytes:
 
 
 def write_run_folder(run_dir: str | os.PathLike, config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
-                     neurons: dict[str, np.ndarray], metrics: dict) -> Path:
+                     neurons: dict[str, np.ndarray], metrics: dict, plans: dict[str, np.ndarray] | None = None) -> Path:
     """Write a complete run folder atomically (SPEC §6); returns ``run_dir``.
 
     The folder is built as ``.<name>.tmp-<pid>`` next to ``run_dir``, the ``COMPLETE`` marker
     written last, then renamed into place.  An existing ``run_dir`` is first renamed away to
     ``.<name>.old-<pid>`` and deleted after the new folder is in place.  On any error the temp
-    folder is removed and an existing run folder is left untouched.
+    folder is removed and an existing run folder is left untouched.  ``plans`` (the planner's
+    :class:`~neuroplan.plans.PlanRecorder` arrays) is written as ``plans.npz`` when given.
     """
     run_dir = Path(run_dir)
     _check_frames(config, trajectory, steps)
@@ -242,6 +245,9 @@ def write_run_folder(run_dir: str | os.PathLike, config: dict, trajectory: pd.Da
         atomic_write_text(tmp / TRAJECTORY_FILE, trajectory.to_csv(index=False, float_format=format_float))
         atomic_write_text(tmp / STEPS_FILE, steps.to_csv(index=False, float_format=format_float))
         atomic_write_bytes(tmp / NEURONS_FILE, _neurons_bytes(neurons))
+        if plans is not None:
+            from .plans import PLANS_FILE, plans_bytes
+            atomic_write_bytes(tmp / PLANS_FILE, plans_bytes(plans))
         metrics_text = json.dumps(_json_safe(to_plain(metrics)), indent=2, allow_nan=False) + "\n"
         atomic_write_text(tmp / METRICS_FILE, metrics_text)
         atomic_write_text(tmp / COMPLETE_MARKER, "complete\n")

@@ -78,6 +78,7 @@ import shapely
 from ..config import terrain_from_resolved, vehicle_from_resolved
 from ..geometry import GEOM_TOL, cells_for_waypoint, segment_visible
 from ..gridpath import plan_route
+from ..plans import PlanRecorder
 from ..procedure import RunOutput, StepRecord, success
 from ..vehicles import Vehicle, make_vehicle
 
@@ -337,6 +338,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     steps: list[StepRecord] = []
     n_stop = 0
     eps_t = 1e-9
+    plans = PlanRecorder(V, route, "dsp")
     while t < V.Tp - eps_t:
         if (phase == "navigation" and i == N - 1 and np.hypot(*(z[:2] - goal[:2])) <= radii[-1]
                 and sees(z, goal, cells_for_waypoint(route.cells, N - 1))):
@@ -375,6 +377,13 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         solve_time = time.perf_counter() - t0
         steps.append(StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, not reason, obj, solve_time,
                                 1, int(len(cmds)), _bound_excess(V, nu_plan, x_plan), False, reason, False))
+        # plans.npz: the chosen rollout, or (none admissible) the braking profile executed instead
+        if not reason:
+            rec = (np.column_stack([pts[best, ::S], psi[best, ::S], nu[best, ::S]]), tau_plan, None, None)
+        else:
+            pb, sb = kinematic_rollout(cm, z, nu_b, h, S)
+            rec = (None, None, np.column_stack([pb[0, ::S], sb[0, ::S], nu_b[0, ::S]]), tau_plan)
+        plans.add(t, phase, steps[-1].waypoint, not reason, False, *rec, cells, solve_time)
         # execute Tc on the true dynamics under the planned (unclipped) inputs
         tau_exec = tau_plan[:ne]
         zs = V.rollout(z, tau_exec)
@@ -395,7 +404,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     steps_df = pd.DataFrame([s.__dict__ for s in steps]) if steps else pd.DataFrame(
         columns=list(StepRecord.__dataclass_fields__))
     return RunOutput(traj, steps_df, {}, route, time.perf_counter() - t_wall,
-                     extra={"planner": "dsp", "stops": n_stop, "steps": len(steps)})
+                     extra={"planner": "dsp", "stops": n_stop, "steps": len(steps)}, plans=plans.arrays())
 
 
 __all__ = ["run_dsp", "CommandModel", "kinematic_rollout", "horizon_cost", "FreeSpace", "CELL_TOL_M", "CLEAR_MARGIN_M"]

@@ -1,0 +1,179 @@
+"""``plans.npz``: the receding horizon step by step (SPEC §6, revision 2).
+
+``trajectory.csv`` holds what was executed; ``plans.npz`` holds what the planner looked at
+in every receding-horizon step: the plan on [t, t+T], the extended backup on [t, t+T] that
+is executed instead when the plan is rejected, whether the plan was accepted, and the
+free-space cells the horizon problem used. It is what ``neuroplan animate`` draws, and it
+is written for drawing: states and inputs in float32, ``np.savez_compressed``, no pickles.
+
+Keys (S receding-horizon steps, K sub-steps per horizon, nx states, m inputs, F the most
+facets of any cell; time runs along axis 1 of the per-step arrays)::
+
+    planner          ()             'ndp' | 'ipopt' | 'dsp'
+    state_names      (nx,)          trajectory.csv state columns (x, y, psi, velocities)
+    input_names      (m,)           trajectory.csv input columns
+    h, Tc, T         ()             sub-step, executed part and horizon (s)
+    waypoints        (N, 2)         the route's waypoints (m); radii (N,) their discs
+    t                (S,)           step start time (s), = steps.csv t
+    phase            (S,)           'navigation' | 'terminal'
+    waypoint         (S,)           1-based waypoint of the step, = steps.csv waypoint
+    accepted         (S,)           the plan was executed (else the backup was)
+    recovering       (S,)           the backup headed for the previous waypoint (SPEC §4.3)
+    has_plan         (S,)           a plan exists (False: the solver returned no point, or
+                                    DSP found no admissible rollout)
+    plan_z           (S, K+1, nx)   the plan's states on [t, t+T] (NaN where no plan)
+    plan_tau         (S, K, m)      its inputs, tau_k held on [t_k, t_k + h)
+    has_backup       (S,)           a backup exists
+    backup_z         (S, K+1, nx)   the extended backup's states on [t, t+T] (NaN where none)
+    backup_tau       (S, K, m)      its inputs
+    solve_time_s     (S,)           = steps.csv solve_time_s
+    step_cells       (S, C)         indices into the cell_* arrays of the cells used in the
+                                    step (constraint (4d)), -1 padded
+    cell_vertices    (n_cells, F, 2)  CCW vertices of every corridor cell (NaN padded)
+    cell_A           (n_cells, F, 2)  unit facet normals, cell_b (n_cells, F) offsets:
+                                    cell = {p : A p <= b} over its first cell_n_facets rows
+    cell_n_facets    (n_cells,)
+
+For NDP and IPOPT (Procedure 1) the plan is the solver's point rolled out from z(t) (also
+when the acceptance test rejects it: that is what a rejected plan looks like), and the
+backup is the extended backup (tau^, z^) of SPEC §4.3. DSP has no backup: its plan is the
+chosen kinematic rollout; when no rollout is admissible it has no plan, and its "backup"
+is the braking profile it executes instead (kinematic rollout as well).
+
+Recording reads the planner's arrays and never feeds anything back: trajectory.csv and
+steps.csv are the same with or without it.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError
+
+PLANS_FILE = "plans.npz"
+#: per-step keys that must share the step axis
+STEP_KEYS = ("t", "phase", "waypoint", "accepted", "recovering", "has_plan", "plan_z", "plan_tau", "has_backup",
+             "backup_z", "backup_tau", "solve_time_s", "step_cells")
+REQUIRED_KEYS = STEP_KEYS + ("planner", "state_names", "input_names", "h", "Tc", "T", "waypoints", "radii",
+                             "cell_vertices", "cell_A", "cell_b", "cell_n_facets")
+
+
+class PlanRecorder:
+    """Collects one record per receding-horizon step; :meth:`arrays` gives plans.npz's content."""
+
+    def __init__(self, vehicle, route, planner: str):
+        self.V = vehicle
+        self.cells = list(route.cells)
+        self.planner = str(planner)
+        self.waypoints = np.asarray(route.waypoints, float)
+        self.radii = np.asarray(route.radii, float)
+        self.rows: list[tuple] = []
+
+    def _cell_index(self, cell) -> int:
+        for k, c in enumerate(self.cells):
+            if c is cell:
+                return k
+        self.cells.append(cell)  # a cell not of the route (kept, so that nothing is lost)
+        return len(self.cells) - 1
+
+    def add(self, t: float, phase: str, waypoint: int, accepted: bool, recovering: bool, plan_z, plan_tau,
+            backup_z, backup_tau, cells, solve_time_s: float) -> None:
+        """One step: plan and backup as (K+1, nx) states and (K, m) inputs, or None."""
+        idx = tuple(self._cell_index(c) for c in cells)
+        self.rows.append((float(t), str(phase), int(waypoint), bool(accepted), bool(recovering),
+                          self._copy(plan_z), self._copy(plan_tau), self._copy(backup_z), self._copy(backup_tau),
+                          idx, float(solve_time_s)))
+
+    @staticmethod
+    def _copy(a):
+        return None if a is None else np.array(a, dtype=np.float32)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        V = self.V
+        K, nx, m = V.K, V.nx, V.m
+        S = len(self.rows)
+
+        def stack(col: int, shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+            out = np.full((S, *shape), np.nan, np.float32)
+            have = np.zeros(S, bool)
+            for s, row in enumerate(self.rows):
+                a = row[col]
+                if a is not None:
+                    n = min(len(a), shape[0])  # a horizon is never longer than K; never pad silently past it
+                    out[s, :n] = a[:n]
+                    have[s] = True
+            return out, have
+
+        plan_z, has_plan = stack(5, (K + 1, nx))
+        plan_tau, _ = stack(6, (K, m))
+        backup_z, has_backup = stack(7, (K + 1, nx))
+        backup_tau, _ = stack(8, (K, m))
+        C = max([len(r[9]) for r in self.rows], default=0)
+        step_cells = np.full((S, max(C, 1)), -1, np.int16)
+        for s, r in enumerate(self.rows):
+            step_cells[s, :len(r[9])] = r[9]
+        F = max([c.n_facets for c in self.cells], default=1)
+        n_cells = len(self.cells)
+        verts = np.full((n_cells, F, 2), np.nan, np.float32)
+        A = np.full((n_cells, F, 2), np.nan, np.float32)
+        b = np.full((n_cells, F), np.nan, np.float32)
+        nf = np.zeros(n_cells, np.int16)
+        for k, c in enumerate(self.cells):
+            f = c.n_facets
+            verts[k, :f], A[k, :f], b[k, :f], nf[k] = c.vertices, c.A, c.b, f
+        phases = [r[1] for r in self.rows]
+        return {
+            "planner": np.array(self.planner),
+            "state_names": np.array(list(V.state_names)),
+            "input_names": np.array(list(V.input_names)),
+            "h": np.array(V.h), "Tc": np.array(V.Tc), "T": np.array(V.T),
+            "waypoints": self.waypoints, "radii": self.radii,
+            "t": np.array([r[0] for r in self.rows], float),
+            "phase": np.array(phases, dtype="<U10") if phases else np.zeros(0, "<U10"),
+            "waypoint": np.array([r[2] for r in self.rows], np.int32),
+            "accepted": np.array([r[3] for r in self.rows], bool),
+            "recovering": np.array([r[4] for r in self.rows], bool),
+            "has_plan": has_plan, "plan_z": plan_z, "plan_tau": plan_tau,
+            "has_backup": has_backup, "backup_z": backup_z, "backup_tau": backup_tau,
+            "solve_time_s": np.array([r[10] for r in self.rows], np.float32),
+            "step_cells": step_cells,
+            "cell_vertices": verts, "cell_A": A, "cell_b": b, "cell_n_facets": nf,
+        }
+
+
+def plans_bytes(plans: dict[str, np.ndarray]) -> bytes:
+    """plans.npz's bytes (compressed, no object arrays)."""
+    arrays = {}
+    for k, v in plans.items():
+        a = np.asarray(v)
+        if a.dtype == object:
+            raise ValueError(f"plans[{k!r}] has dtype object (would need pickles)")
+        arrays[str(k)] = a
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def read_plans(run_dir: str | os.PathLike) -> dict[str, np.ndarray]:
+    """plans.npz of a run folder; ConfigError when missing or malformed."""
+    path = Path(run_dir) / PLANS_FILE
+    if not path.is_file():
+        raise ConfigError(path, None, "file not found (run folders written before plans.npz existed have none: rerun "
+                                      "the case with --force)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            plans = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise ConfigError(path, None, f"cannot read: {exc}") from None
+    missing = [k for k in REQUIRED_KEYS if k not in plans]
+    if missing:
+        raise ConfigError(path, missing[0], "missing key")
+    S = len(plans["t"])
+    for k in STEP_KEYS:
+        if plans[k].shape[:1] != (S,):
+            raise ConfigError(path, k, f"expected {S} steps along axis 0, got shape {plans[k].shape}")
+    return plans
