@@ -139,83 +139,38 @@ def _row_at(t: np.ndarray, ts: float) -> int:
 
 
 # ============================================================================ drawing
-class _Animator:
-    """One figure; ``frame(s)`` draws step s (or the end for s = S) and returns RGB pixels."""
+class _Layer:
+    """The moving artists of one axes (map or zoom): cells, waypoint, trail, plan, backup, vehicle."""
 
-    def __init__(self, d: _RunData, cfg: dict, dpi: float):
-        self.d, self.cfg = d, cfg
-        fig = Figure(figsize=tuple(float(v) for v in cfg["figsize"]), dpi=dpi)
-        self.canvas = FigureCanvasAgg(fig)
-        self.fig = fig
-        fig.subplots_adjust(left=0.1, right=0.98, bottom=0.17, top=0.84)
-        ax = fig.add_subplot()
-        self.ax = ax
-        draw_terrain(ax, d.route, show=("box", "inflated", "obstacles", "waypoints", "starts", "goal"),
-                     label_waypoints=True)
-        for p in ax.patches:  # static waypoint discs faint: the current one is drawn on top
-            if isinstance(p, Circle):
-                p.set_alpha(0.07)
-        box = d.route.terrain.box
-        self.arrow = float(cfg["heading_length"]) * max(box[1] - box[0], box[3] - box[2])
-        ax.tick_params(labelsize=8)
-        ax.xaxis.label.set_size(9)
-        ax.yaxis.label.set_size(9)
-        veh = VEHICLE_LABEL.get(d.model, d.model.upper())
-        fig.suptitle(f"{PLANNER_LABEL.get(d.planner, d.planner)} {veh}, terrain ({d.terrain}), start {d.start}",
-                     fontsize=10, y=0.985)
-        handles = [
-            Line2D([], [], color=TRAIL_COLOR, lw=1.4, label="executed"),
-            Line2D([], [], color=PLAN_COLOR, lw=1.6, label="plan (accepted)"),
-            Line2D([], [], color=REJECTED_COLOR, lw=1.6, ls="--", label="plan (rejected)"),
-            Line2D([], [], color=BACKUP_COLOR, lw=1.6, label="backup (executed)"),
-            Line2D([], [], color=BACKUP_COLOR, lw=0.9, ls=":", label="backup (not used)"),
-            Patch(facecolor=CELL_COLOR, alpha=0.25, edgecolor=CELL_COLOR, label="corridor cells"),
-            Patch(facecolor=WAYPOINT_COLOR, alpha=0.4, edgecolor=WAYPOINT_COLOR, label="waypoint disc"),
-            Patch(facecolor=OBSTACLE_COLOR, label="obstacle"),
-            Patch(facecolor=INFLATED_COLOR, edgecolor="0.55", ls="--", label="inflated"),
-        ]
-        fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=7, frameon=False, handlelength=1.8,
-                   columnspacing=1.0)
-        # moving artists (animated: left out of the background)
-        P = d.plans
-        C = P["step_cells"].shape[1]
+    def __init__(self, ax, d: _RunData, n_cells: int, animated: bool, scale: float = 1.0):
+        kw = dict(animated=animated)
+        lw = scale
         self.cells = [ax.add_patch(MplPolygon(np.zeros((3, 2)), closed=True, facecolor=CELL_COLOR, alpha=0.12,
-                                              edgecolor=CELL_COLOR, lw=0.9, animated=True, zorder=2.6))
-                      for _ in range(C)]
+                                              edgecolor="none", zorder=2.6, **kw)) for _ in range(n_cells)]
         self.cell_edges = [ax.add_patch(MplPolygon(np.zeros((3, 2)), closed=True, fill=False, edgecolor=CELL_COLOR,
-                                                   lw=0.9, animated=True, zorder=2.7)) for _ in range(C)]
+                                                   lw=0.9, zorder=2.7, **kw)) for _ in range(n_cells)]
         self.wp_disc = ax.add_patch(Circle((0, 0), 1.0, facecolor=WAYPOINT_COLOR, alpha=0.35, edgecolor=WAYPOINT_COLOR,
-                                           lw=1.2, animated=True, zorder=4.5))
-        (self.wp_dot,) = ax.plot([], [], "o", color=WAYPOINT_COLOR, mec="k", mew=0.6, ms=5, animated=True, zorder=4.6)
-        (self.trail,) = ax.plot([], [], color=TRAIL_COLOR, lw=1.4, animated=True, zorder=6)
-        (self.backup,) = ax.plot([], [], color=BACKUP_COLOR, lw=1.6, animated=True, zorder=6.5)
-        (self.plan,) = ax.plot([], [], color=PLAN_COLOR, lw=1.6, animated=True, zorder=6.6)
-        (self.executed,) = ax.plot([], [], lw=3.2, solid_capstyle="round", animated=True, zorder=6.7, alpha=0.8)
-        (self.plan_end,) = ax.plot([], [], "o", ms=3.5, animated=True, zorder=6.8)
+                                           lw=1.2, zorder=4.5, **kw))
+        (self.wp_dot,) = ax.plot([], [], "o", color=WAYPOINT_COLOR, mec="k", mew=0.6, ms=5, zorder=4.6, **kw)
         self.body = ax.add_patch(Circle((0, 0), d.footprint, facecolor=VEHICLE_COLOR, edgecolor="k", lw=0.9,
-                                        alpha=0.6, animated=True, zorder=5.5))
-        (self.heading,) = ax.plot([], [], color="k", lw=1.6, animated=True, zorder=5.6)
-        self.clock = fig.text(0.1, 0.855, "", fontsize=8.5, family="monospace", va="bottom", ha="left", animated=True)
+                                        alpha=0.6, zorder=5.5, **kw))
+        (self.heading,) = ax.plot([], [], color="k", lw=1.6, zorder=5.6, **kw)
+        (self.trail,) = ax.plot([], [], color=TRAIL_COLOR, lw=1.4 * lw, zorder=6, **kw)
+        (self.backup,) = ax.plot([], [], color=BACKUP_COLOR, lw=1.6 * lw, zorder=6.5, **kw)
+        (self.plan,) = ax.plot([], [], color=PLAN_COLOR, lw=1.6 * lw, zorder=6.6, **kw)
+        (self.executed,) = ax.plot([], [], lw=3.4 * lw, solid_capstyle="round", zorder=6.7, alpha=0.75, **kw)
+        (self.plan_end,) = ax.plot([], [], "o", ms=3.5 * lw, zorder=6.8, **kw)
+        self.lw = lw
         self.order = [*self.cells, *self.cell_edges, self.wp_disc, self.wp_dot, self.body, self.heading, self.trail,
                       self.backup, self.plan, self.executed, self.plan_end]
-        self.canvas.draw()
-        self.background = self.canvas.copy_from_bbox(fig.bbox)
-        w, h = self.canvas.get_width_height()
-        self.size = (w, h)
 
-    # -- one frame ---------------------------------------------------------------------
-    def frame(self, s: int) -> np.ndarray:
-        d, P = self.d, self.d.plans
-        S = len(P["t"])
-        wps, radii = d.route.waypoints, d.route.radii
-        final = s >= S
+    def update(self, d: _RunData, s: int, row: int, k_wp: int, arrow: float) -> None:
+        P = d.plans
+        final = s >= len(P["t"])
         if final:
-            row = len(d.t) - 1
             for a in (*self.cells, *self.cell_edges, self.backup, self.plan, self.executed, self.plan_end):
                 a.set_visible(False)
-            wp = len(wps)
         else:
-            row = _row_at(d.t, float(P["t"][s]))
             idx = [int(k) for k in P["step_cells"][s] if k >= 0]
             for j, (face, edge) in enumerate(zip(self.cells, self.cell_edges, strict=True)):
                 if j < len(idx):
@@ -225,7 +180,6 @@ class _Animator:
                     edge.set_xy(v)
                 face.set_visible(j < len(idx))
                 edge.set_visible(j < len(idx))
-            wp = int(P["waypoint"][s])
             acc = bool(P["accepted"][s])
             has_plan, has_backup = bool(P["has_plan"][s]), bool(P["has_backup"][s])
             pz, bz = P["plan_z"][s], P["backup_z"][s]
@@ -238,9 +192,9 @@ class _Animator:
             if has_backup:
                 self.backup.set_data(bz[:, 0], bz[:, 1])
                 self.backup.set_linestyle(":" if acc else "-")
-                self.backup.set_linewidth(0.9 if acc else 1.6)
+                self.backup.set_linewidth((0.9 if acc else 1.6) * self.lw)
             chosen = pz if acc else bz
-            ok = (has_plan if acc else has_backup)
+            ok = has_plan if acc else has_backup
             self.executed.set_visible(ok)
             self.plan_end.set_visible(ok)
             if ok:
@@ -250,20 +204,110 @@ class _Animator:
                 self.executed.set_color(col)
                 self.plan_end.set_data([chosen[-1, 0]], [chosen[-1, 1]])
                 self.plan_end.set_color(col)
-        k = min(max(wp, 1), len(wps)) - 1
-        self.wp_disc.set_center(tuple(wps[k]))
-        self.wp_disc.set_radius(float(radii[k]))
-        self.wp_dot.set_data([wps[k, 0]], [wps[k, 1]])
+        wps, radii = d.route.waypoints, d.route.radii
+        self.wp_disc.set_center(tuple(wps[k_wp]))
+        self.wp_disc.set_radius(float(radii[k_wp]))
+        self.wp_dot.set_data([wps[k_wp, 0]], [wps[k_wp, 1]])
         self.trail.set_data(d.xy[: row + 1, 0], d.xy[: row + 1, 1])
         x, y, psi = d.xy[row, 0], d.xy[row, 1], d.psi[row]
         self.body.set_center((x, y))
-        L = max(self.arrow, 1.6 * d.footprint)
+        L = max(arrow, 1.6 * d.footprint)
         self.heading.set_data([x, x + L * math.cos(psi)], [y, y + L * math.sin(psi)])
+
+
+def _zoom_half_width(d: _RunData, frac: float) -> float:
+    """Half side (m) of the zoom window: what the plans and backups reach from the vehicle
+    (95th percentile over steps), plus a footprint, at least 3 footprints, at most half the box."""
+    P = d.plans
+    reach = []
+    for s in range(len(P["t"])):
+        p0 = d.xy[_row_at(d.t, float(P["t"][s]))]
+        for key, have in (("plan_z", "has_plan"), ("backup_z", "has_backup")):
+            if bool(P[have][s]):
+                reach.append(float(np.nanmax(np.abs(P[key][s][:, :2] - p0))))
+    box = d.route.terrain.box
+    cap = frac * max(box[1] - box[0], box[3] - box[2])
+    r = float(np.percentile(reach, 95)) if reach else 0.0
+    return float(min(max(r + d.footprint, 3.0 * d.footprint), cap))
+
+
+class _Animator:
+    """One figure; ``frame(s)`` draws step s (or the end for s = S) and returns RGB pixels.
+
+    Left the whole terrain, right a window around the vehicle (its side fixed for the run,
+    from what the plans reach), where plan, backup and footprint are large enough to see."""
+
+    def __init__(self, d: _RunData, cfg: dict, dpi: float):
+        self.d, self.cfg = d, cfg
+        fig = Figure(figsize=tuple(float(v) for v in cfg["figsize"]), dpi=dpi)
+        self.canvas = FigureCanvasAgg(fig)
+        self.fig = fig
+        ax = fig.add_axes((0.06, 0.15, 0.48, 0.68))
+        zax = fig.add_axes((0.585, 0.15, 0.40, 0.68))
+        self.ax, self.zax = ax, zax
+        for a in (ax, zax):
+            draw_terrain(a, d.route, show=("box", "inflated", "obstacles", "waypoints", "starts", "goal"),
+                         label_waypoints=a is ax)
+            for p in a.patches:  # static waypoint discs faint: the current one is drawn on top
+                if isinstance(p, Circle):
+                    p.set_alpha(0.07)
+            a.tick_params(labelsize=8)
+            a.xaxis.label.set_size(9)
+            a.yaxis.label.set_size(9)
+        box = d.route.terrain.box
+        self.arrow = float(cfg["heading_length"]) * max(box[1] - box[0], box[3] - box[2])
+        self.half = _zoom_half_width(d, float(cfg["zoom_max_fraction"]))
+        zax.set_ylabel("")
+        zax.set_title(f"around the vehicle ({2 * self.half:.1f} m × {2 * self.half:.1f} m)", fontsize=9)
+        zax.set_animated(True)  # redrawn whole every frame (its limits move)
+        veh = VEHICLE_LABEL.get(d.model, d.model.upper())
+        fig.suptitle(f"{PLANNER_LABEL.get(d.planner, d.planner)} {veh}, terrain ({d.terrain}), start {d.start}",
+                     fontsize=10, y=0.985)
+        handles = [
+            Line2D([], [], color=TRAIL_COLOR, lw=1.4, label="executed"),
+            Line2D([], [], color=PLAN_COLOR, lw=1.6, label="plan (accepted)"),
+            Line2D([], [], color=REJECTED_COLOR, lw=1.6, ls="--", label="plan (rejected)"),
+            Line2D([], [], color=BACKUP_COLOR, lw=1.6, label="backup (executed)"),
+            Line2D([], [], color=BACKUP_COLOR, lw=0.9, ls=":", label="backup (not used)"),
+            Line2D([], [], color="0.45", lw=3.4, alpha=0.75, label="executed next (Tc)"),
+            Patch(facecolor=CELL_COLOR, alpha=0.25, edgecolor=CELL_COLOR, label="corridor cells"),
+            Patch(facecolor=WAYPOINT_COLOR, alpha=0.4, edgecolor=WAYPOINT_COLOR, label="waypoint disc"),
+            Patch(facecolor=VEHICLE_COLOR, alpha=0.6, edgecolor="k", label="footprint"),
+            Patch(facecolor=OBSTACLE_COLOR, label="obstacle"),
+            Patch(facecolor=INFLATED_COLOR, edgecolor="0.55", ls="--", label="inflated"),
+        ]
+        fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=7.5, frameon=False, handlelength=1.8,
+                   columnspacing=1.2)
+        C = d.plans["step_cells"].shape[1]
+        self.main = _Layer(ax, d, C, animated=True)
+        self.zoom = _Layer(zax, d, C, animated=False, scale=1.5)
+        self.clock = fig.text(0.06, 0.855, "", fontsize=9, family="monospace", va="bottom", ha="left", animated=True)
+        self.canvas.draw()
+        self.background = self.canvas.copy_from_bbox(fig.bbox)
+        w, h = self.canvas.get_width_height()
+        self.size = (w, h)
+
+    # -- one frame ---------------------------------------------------------------------
+    def frame(self, s: int) -> np.ndarray:
+        d, P = self.d, self.d.plans
+        S = len(P["t"])
+        wps = d.route.waypoints
+        if s >= S:
+            row, wp = len(d.t) - 1, len(wps)
+        else:
+            row, wp = _row_at(d.t, float(P["t"][s])), int(P["waypoint"][s])
+        k = min(max(wp, 1), len(wps)) - 1
+        for layer in (self.main, self.zoom):
+            layer.update(d, s, row, k, self.arrow)
+        x, y = d.xy[row]
+        self.zax.set_xlim(x - self.half, x + self.half)
+        self.zax.set_ylim(y - self.half, y + self.half)
         self.clock.set_text(self._clock(s, row, wp))
         self.canvas.restore_region(self.background)
-        for a in self.order:
+        for a in self.main.order:
             if a.get_visible():
                 self.ax.draw_artist(a)
+        self.fig.draw_artist(self.zax)
         self.fig.draw_artist(self.clock)
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
