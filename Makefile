@@ -30,12 +30,15 @@ terrains: $(STAMP)
 
 # The main job: the paper's experiment (configs/paper.yaml) recomputed on all cores (about
 # 20 min on 2 cores), every NDP run verified, then Figs. 1-10 and Table I redrawn from the
-# saved run folders. DSP runs that miss the goal make `run` exit 1; that is a result.
+# saved run folders, two runs animated and the HTML report written. DSP runs that miss the
+# goal make `run` exit 1; that is a result.
 reproduce: $(STAMP)
 	$(BIN)/neuroplan run configs/paper.yaml --force --prune; rc=$$?; [ $$rc -le 1 ] || exit $$rc
 	$(BIN)/neuroplan verify results/paper/*-ndp-*
 	$(BIN)/neuroplan plot results/paper
-	@echo "figures: results/paper/figures/ (fig01.png ... fig10.png, table1.csv)"
+	@for d in results/paper/a-uwv-ndp-s0-* results/paper/d-asv-ndp-s0-*; do $(BIN)/neuroplan animate $$d || exit 1; done
+	$(BIN)/neuroplan report results/paper
+	@echo "figures: results/paper/figures/ (fig01.png ... fig10.png, table1.csv); page: results/paper/report.html"
 
 # CI's check that the pipeline reproduces: a reduced paper experiment (terrains a and d,
 # both vehicles, start 0, NDP and DSP), every NDP run verified, all ten figures drawn.

@@ -12,7 +12,6 @@ import re
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ from PIL import Image
 from neuroplan.config import Experiment, load_terrain, load_vehicle, resolve_case
 from neuroplan.plans import PLANS_FILE, REQUIRED_KEYS, read_plans
 from neuroplan.plots.animate import animate_run, plots_config
-from neuroplan.plots.report import REPORT_FILE, write_report
+from neuroplan.plots.report import REPORT_FILE
 from neuroplan.results import read_run, rebuild_metrics_csv
 from neuroplan.runner import run_case
 
@@ -229,3 +228,19 @@ def test_report_renders_in_headless_chromium(report, tmp_path):
     assert sc.returncode == 0 and shot.is_file(), sc.stderr[-2000:]
     img = np.asarray(Image.open(shot).convert("RGB"))
     assert img.shape[:2] == (900, 1280) and img.std() > 5  # not a blank page
+
+
+@pytest.mark.skipif(shutil.which("ffmpeg") is None or shutil.which("ffprobe") is None, reason="ffmpeg not installed")
+def test_animation_as_mp4(experiment, tmp_path):
+    _, ndp_dir, _ = experiment
+    out = tmp_path / "ndp.mp4"
+    res = animate_run(ndp_dir, out, fps=4, quiet=True)
+    S = len(read_plans(ndp_dir)["t"])
+    hold = max(1, round(float(plots_config("animate")["final_hold_s"]) * 4))
+    assert res.frames == S + hold and out.stat().st_size > 0
+    probe = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries",
+                            "stream=nb_read_frames,width,height,codec_name", "-of", "default=noprint_wrappers=1",
+                            str(out)], capture_output=True, text=True, check=True)
+    info = dict(line.split("=", 1) for line in probe.stdout.split())
+    assert info["codec_name"] == "h264" and int(info["nb_read_frames"]) == S + hold
+    assert int(info["width"]) == res.width + res.width % 2 and int(info["height"]) == res.height + res.height % 2

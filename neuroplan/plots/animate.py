@@ -53,7 +53,7 @@ from ..config import PROJECT_ROOT, ConfigError, read_yaml
 from ..plans import read_plans
 from ..results import read_run
 from .tables import routes_for_config
-from .terrains import OBSTACLE_COLOR, INFLATED_COLOR, draw_terrain
+from .terrains import INFLATED_COLOR, OBSTACLE_COLOR, draw_terrain
 
 PLOTS_CONFIG = PROJECT_ROOT / "configs" / "plots.yaml"
 DEFAULT_NAME = "animation.gif"

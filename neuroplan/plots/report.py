@@ -64,7 +64,7 @@ td.txt,th.txt{text-align:left}
 figure{margin:1em 0} figcaption{font-size:.85em;color:#444}
 img.fig{max-width:100%;border:1px solid #ddd}
 .anims{display:flex;flex-wrap:wrap;gap:1.5em}
-nav a{margin-right:1em}
+nav a{margin-right:1em} .scroll{overflow-x:auto;max-width:100%}
 pre{font-size:.8em;background:#f7f7f7;padding:.6em;overflow-x:auto}
 """
 
@@ -216,9 +216,9 @@ def _metrics_section(df: pd.DataFrame, verdicts: dict, anims: dict[str, str]) ->
             "fallback_rate column). Ratios above 1 (amber) break a bound.</p>" if computed_rate else
             "<p class='meta'>Ratios above 1 (amber) break a bound.</p>")
     return ("<h2 id='metrics-h'>Metrics (metrics.csv; click a header to sort)</h2>"
-            f"<table id='metrics' class='sortable'><thead><tr><th class='txt'>run</th>{head}"
+            f"<div class='scroll'><table id='metrics' class='sortable'><thead><tr><th class='txt'>run</th>{head}"
             "<th class='txt'>verification</th><th class='txt'>animation</th></tr></thead><tbody>"
-            + "".join(rows) + "</tbody></table>" + note)
+            + "".join(rows) + "</tbody></table></div>" + note)
 
 
 def _verify_section(verdicts: dict) -> str:
