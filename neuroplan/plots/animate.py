@@ -14,7 +14,10 @@ Frames: one per receding-horizon step s, at its start time t_s, showing
 * the executed trail up to t_s (black), the vehicle's footprint disc and heading;
 * the plan on [t_s, t_s + T]: solid blue when accepted; dashed red when rejected, with the
   extended backup that is executed instead in solid green (the backup is drawn thin and
-  dotted when the plan is accepted); the part executed on [t_s, t_s + Tc] is thicker;
+  dotted when the plan is accepted); the part executed on [t_s, t_s + Tc] is underlaid by
+  a broad translucent band;
+* a second panel: a window around the vehicle (its side fixed for the run from what the
+  plans reach, at most ``animate.zoom_max_fraction`` of the box each way), same layers;
 * a clock: t_s, the step number, the phase and waypoint, the step's solve time, and the
   verdict (with the reason of a rejection);
 
@@ -22,7 +25,7 @@ plus one last frame at the end of the trajectory, held ``animate.final_hold_s``.
 of a run with S steps has exactly S + 1 frames.
 
 Frames are drawn on one ``matplotlib.figure.Figure`` on an Agg canvas (no pyplot state):
-the static layers once, then per frame only the moving artists (blitting). GIFs are written
+the static layers once, then per frame only the moving artists (blitting) and the zoom panel. GIFs are written
 by Pillow with one palette for all frames (built from a few representative frames, no
 dithering, so that the LZW coder sees flat colours; Pillow stores only the changed
 rectangle of each frame). A GIF larger than ``animate.max_bytes`` is redrawn at
@@ -158,11 +161,11 @@ class _Layer:
         (self.trail,) = ax.plot([], [], color=TRAIL_COLOR, lw=1.4 * lw, zorder=6, **kw)
         (self.backup,) = ax.plot([], [], color=BACKUP_COLOR, lw=1.6 * lw, zorder=6.5, **kw)
         (self.plan,) = ax.plot([], [], color=PLAN_COLOR, lw=1.6 * lw, zorder=6.6, **kw)
-        (self.executed,) = ax.plot([], [], lw=3.4 * lw, solid_capstyle="round", zorder=6.7, alpha=0.75, **kw)
+        (self.executed,) = ax.plot([], [], lw=4.0 * lw, solid_capstyle="round", zorder=6.4, alpha=0.45, **kw)
         (self.plan_end,) = ax.plot([], [], "o", ms=3.5 * lw, zorder=6.8, **kw)
         self.lw = lw
         self.order = [*self.cells, *self.cell_edges, self.wp_disc, self.wp_dot, self.body, self.heading, self.trail,
-                      self.backup, self.plan, self.executed, self.plan_end]
+                      self.executed, self.backup, self.plan, self.plan_end]
 
     def update(self, d: _RunData, s: int, row: int, k_wp: int, arrow: float) -> None:
         P = d.plans
@@ -269,7 +272,7 @@ class _Animator:
             Line2D([], [], color=REJECTED_COLOR, lw=1.6, ls="--", label="plan (rejected)"),
             Line2D([], [], color=BACKUP_COLOR, lw=1.6, label="backup (executed)"),
             Line2D([], [], color=BACKUP_COLOR, lw=0.9, ls=":", label="backup (not used)"),
-            Line2D([], [], color="0.45", lw=3.4, alpha=0.75, label="executed next (Tc)"),
+            Line2D([], [], color="0.45", lw=4.0, alpha=0.45, label="executed next (Tc)"),
             Patch(facecolor=CELL_COLOR, alpha=0.25, edgecolor=CELL_COLOR, label="corridor cells"),
             Patch(facecolor=WAYPOINT_COLOR, alpha=0.4, edgecolor=WAYPOINT_COLOR, label="waypoint disc"),
             Patch(facecolor=VEHICLE_COLOR, alpha=0.6, edgecolor="k", label="footprint"),
