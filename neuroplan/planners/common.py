@@ -41,6 +41,7 @@ class RunOutput:
     route: Route
     wall_time_s: float
     extra: dict = field(default_factory=dict)
+    plans: dict = field(default_factory=dict)  # plans.npz content (neuroplan.planners.plans)
 
 
 def progress_measure(z: np.ndarray, p: np.ndarray, kappa: float) -> float:

@@ -37,6 +37,7 @@ from ..vehicles import Vehicle, make_vehicle
 from ..world.geometry import cells_for_waypoint, segment_visible
 from ..world.gridpath import plan_route
 from .common import RunOutput, StepRecord, progress_measure, success, terminal_measure
+from .plans import PlanRecorder
 
 
 class SafetyChecker:
@@ -132,6 +133,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     neurons: dict = {}
     n_solves = 0
     record_n = int(prc["record_solves"])
+    plans = PlanRecorder(V, route, resolved["run"]["planner"])
     phase = "navigation"
     success_prev = False
     eps_t = 1e-9
@@ -226,6 +228,11 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
         steps.append(StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, accepted, obj, solve_time,
                                 res.iterations, res.evaluations, float(res.violation), recovering, reason,
                                 bool(getattr(res, "timed_out", False))))
+        # plans.npz: the solver's point rolled out (also when rejected) and the extended backup
+        p_tau = prob.taus(x_star) if x_star is not None else None
+        with np.errstate(all="ignore"):
+            p_z = V.rollout(z, p_tau) if p_tau is not None else None
+        plans.add(t, phase, steps[-1].waypoint, accepted, recovering, p_z, p_tau, bk_z, bk_tau, cells, solve_time)
         # 4. execute Tc; the rest becomes the new backup
         hist_tau.extend(use_tau[:ne])
         hist_z.extend(use_z[1:ne + 1])
@@ -245,4 +252,4 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     traj = pd.DataFrame(np.column_stack([tt, Z, U]), columns=["t", *V.state_names, *V.input_names])
     steps_df = pd.DataFrame([s.__dict__ for s in steps]) if steps else pd.DataFrame(
         columns=list(StepRecord.__dataclass_fields__))
-    return RunOutput(traj, steps_df, neurons, route, time.perf_counter() - t_wall)
+    return RunOutput(traj, steps_df, neurons, route, time.perf_counter() - t_wall, plans=plans.arrays())
