@@ -72,7 +72,7 @@ def run_case(resolved: dict, out_dir: str, progress_queue=None) -> dict:
     wall = time.perf_counter() - t0
     metrics = compute_metrics(resolved, out.trajectory, out.steps, wall)
     metrics["run_id"] = rid
-    write_run_folder(Path(out_dir) / rid, resolved, out.trajectory, out.steps, out.neurons, metrics, plans=out.plans)
+    write_run_folder(Path(out_dir) / rid, resolved, out.trajectory, out.steps, out.neurons, metrics, plans=out.plans or None)
     return metrics
 
 
