@@ -255,7 +255,8 @@ def _figures_section(exp_dir: Path, width: int) -> tuple[str, list[str]]:
     if t1.is_file():
         try:
             tab = pd.read_csv(t1)
-            parts.append("<h3>Table I (figures/table1.csv)</h3>" + tab.to_html(index=False, border=0, escape=True))
+            parts.append(f"<details><summary>Table I (figures/table1.csv, {len(tab)} rows)</summary>"
+                         + tab.to_html(index=False, border=0, escape=True) + "</details>")
         except (OSError, ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
             parts.append(f"<p class='bad'>figures/table1.csv unreadable: {_e(exc)}</p>")
     return "".join(parts), [_rel(p, exp_dir) for p in pngs]
