@@ -216,10 +216,12 @@ def check_plain_name(name: Any, file, key: str, what: str) -> str:
 
 
 # ----------------------------------------------------------------------------- polygons
-def polygon_from_entry(entry: Any, file, key: str) -> np.ndarray:
+def polygon_from_entry(entry: Any, file, key: str, convex: bool = True) -> np.ndarray:
     """``{rect: [xmin, xmax, ymin, ymax]}`` or ``{polygon: [[x, y], ...]}`` -> CCW (n, 2).
 
-    Refuses degenerate (zero area, repeated or collinear vertices) and non-convex polygons.
+    Refuses degenerate polygons (zero area, repeated vertices). With ``convex`` (free-space
+    cells) also collinear vertices and non-convex polygons; without (obstacles) any simple
+    polygon is accepted (:func:`simple_ccw`).
     """
     entry = as_mapping(entry, file, key)
     if len(entry) != 1 or next(iter(entry)) not in ("rect", "polygon"):
@@ -234,7 +236,28 @@ def polygon_from_entry(entry: Any, file, key: str) -> np.ndarray:
     if not isinstance(val, (list, tuple)) or len(val) < 3:
         raise ConfigError(file, f"{key}.polygon", "expected a list of at least 3 [x, y] vertices")
     pts = np.array([as_vector(p, file, f"{key}.polygon[{i}]", 2, limit=MAX_COORD) for i, p in enumerate(val)])
-    return convex_ccw(pts, file, f"{key}.polygon")
+    return convex_ccw(pts, file, f"{key}.polygon") if convex else simple_ccw(pts, file, f"{key}.polygon")
+
+
+def simple_ccw(pts: np.ndarray, file, key: str) -> np.ndarray:
+    """A simple polygon (convex or not; no self-intersection, no zero area, no repeated
+    vertex) as CCW (n, 2) vertices; ConfigError otherwise. Obstacles only (SPEC §9 rev. 2)."""
+    import shapely
+
+    area2 = float(np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1]))
+    scale = max(1.0, float(np.ptp(pts, axis=0).max()))
+    if abs(area2) <= 1e-9 * scale * scale:
+        raise ConfigError(file, key, "degenerate polygon (zero area)")
+    step = np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)
+    if np.any(step <= 1e-9 * scale):
+        raise ConfigError(file, key, f"degenerate polygon (repeated vertex {int(np.argmax(step <= 1e-9 * scale))})")
+    poly = shapely.Polygon(pts)
+    if not poly.is_valid:
+        why = shapely.is_valid_reason(poly)
+        raise ConfigError(file, key, f"self-intersecting polygon, not a simple polygon ({why})")
+    if area2 < 0:
+        pts = pts[::-1].copy()
+    return pts
 
 
 def convex_ccw(pts: np.ndarray, file, key: str) -> np.ndarray:
@@ -265,7 +288,13 @@ def convex_ccw(pts: np.ndarray, file, key: str) -> np.ndarray:
 # ----------------------------------------------------------------------------- terrain
 @dataclass(frozen=True, eq=False)
 class Terrain:
-    """A bounding box and convex polygon obstacles (SPEC §7, §9). Metres and radians."""
+    """A bounding box and simple polygon obstacles (SPEC §7, §9). Metres and radians.
+
+    ``occupancy`` is the terrain's occupancy-grid map (:class:`neuroplan.maps.OccupancyMap`)
+    when it has one: its polygons are the last ``len(occupancy.obstacles)`` obstacles, the
+    listed ones come first. :meth:`to_dict` writes the map embedded (cells and options), so
+    a resolved config rebuilds the same terrain without the map files.
+    """
 
     name: str
     box: tuple[float, float, float, float]
@@ -275,33 +304,50 @@ class Terrain:
     goal: np.ndarray  # (3,)
     free_space: tuple[np.ndarray, ...] = ()
     source: str = "<terrain>"
+    occupancy: Any = None  # neuroplan.maps.OccupancyMap or None
+
+    @property
+    def listed_obstacles(self) -> tuple[np.ndarray, ...]:
+        """The obstacles written in the terrain (not made from its map)."""
+        n_map = len(self.occupancy.obstacles) if self.occupancy is not None else 0
+        return self.obstacles[:len(self.obstacles) - n_map]
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "name": self.name,
             "box": [float(v) for v in self.box],
             "inflation": float(self.inflation),
-            "obstacles": [{"polygon": o.tolist()} for o in self.obstacles],
+            "obstacles": [{"polygon": o.tolist()} for o in self.listed_obstacles],
             "starts": self.starts.tolist(),
             "goal": self.goal.tolist(),
             "free_space": [{"polygon": c.tolist()} for c in self.free_space],
         }
+        if self.occupancy is not None:
+            d["map"] = self.occupancy.to_dict()
+        return d
 
 
-TERRAIN_KEYS = {"name", "box", "inflation", "obstacles", "starts", "goal", "free_space", "description"}
+TERRAIN_KEYS = {"name", "box", "inflation", "obstacles", "starts", "goal", "free_space", "description",
+                "map", "unknown", "speck_area"}
 
 
 def terrain_from_dict(d: Any, file) -> Terrain:
     d = as_mapping(d, file, "(top level)")
-    check_keys(d, TERRAIN_KEYS, file, required=("box", "obstacles", "starts", "goal"))
+    has_map = "map" in d
+    check_keys(d, TERRAIN_KEYS, file, required=("starts", "goal") if has_map else ("box", "obstacles", "starts", "goal"))
     name = check_plain_name(d.get("name", Path(str(file)).stem), file, "name", "terrain")
-    box = as_vector(d["box"], file, "box", 4, limit=MAX_COORD)
+    occupancy = _load_terrain_map(d, file) if has_map else None
+    if "box" in d:
+        box = as_vector(d["box"], file, "box", 4, limit=MAX_COORD)
+    else:  # a map's extent
+        box = np.array(occupancy.extent, dtype=float)
     if not (box[1] > box[0] and box[3] > box[2]):
         raise ConfigError(file, "box", "degenerate box (need xmin < xmax and ymin < ymax)")
     inflation = as_float(d.get("inflation", 0.0), file, "inflation", nonneg=True, limit=MAX_COORD)
-    if not isinstance(d["obstacles"], list):
+    if not isinstance(d.get("obstacles", []), list):
         raise ConfigError(file, "obstacles", "expected a list of {rect: ...} or {polygon: ...}")
-    obstacles = tuple(polygon_from_entry(o, file, f"obstacles[{i}]") for i, o in enumerate(d["obstacles"]))
+    obstacles = tuple(polygon_from_entry(o, file, f"obstacles[{i}]", convex=False)
+                      for i, o in enumerate(d.get("obstacles", [])))
     fs = d.get("free_space") or []
     if not isinstance(fs, list):
         raise ConfigError(file, "free_space", "expected a list of {rect: ...} or {polygon: ...}")
@@ -313,7 +359,40 @@ def terrain_from_dict(d: Any, file) -> Terrain:
     for key, pt in [(f"starts[{i}]", s) for i, s in enumerate(starts)] + [("goal", goal)]:
         if not (box[0] < pt[0] < box[1] and box[2] < pt[1] < box[3]):
             raise ConfigError(file, key, f"position ({pt[0]:g}, {pt[1]:g}) is outside the box")
-    return Terrain(name, tuple(float(v) for v in box), inflation, obstacles, starts, goal, free_space, str(file))
+    if occupancy is not None:
+        from .maps import build_map_obstacles, crop, map_defaults
+
+        ext = occupancy.extent
+        tol = 1e-9 * max(1.0, float(np.abs(box).max()))
+        if box[0] < ext[0] - tol or box[1] > ext[1] + tol or box[2] < ext[2] - tol or box[3] > ext[3] + tol:
+            raise ConfigError(file, "box", f"box [{box[0]:g}, {box[1]:g}, {box[2]:g}, {box[3]:g}] extends beyond the "
+                                           f"map's extent [{ext[0]:g}, {ext[1]:g}, {ext[2]:g}, {ext[3]:g}]")
+        positions = {f"starts[{i}]": s[:2] for i, s in enumerate(starts)}
+        positions["goal"] = goal[:2]
+        occupancy = build_map_obstacles(crop(occupancy, box), positions, file, map_defaults())
+        obstacles = obstacles + occupancy.obstacles
+    return Terrain(name, tuple(float(v) for v in box), inflation, obstacles, starts, goal, free_space, str(file),
+                   occupancy)
+
+
+def _load_terrain_map(d: dict, file):
+    """The terrain's map: a map_server YAML path (relative to the terrain file) or the
+    embedded form of a resolved config (:meth:`neuroplan.maps.OccupancyMap.to_dict`)."""
+    from .maps import UNKNOWN_AS, load_map, map_defaults, map_from_embedded, resolve_map_path
+
+    defaults = map_defaults()
+    max_cells = int(defaults["max_cells"])
+    ref = d["map"]
+    if isinstance(ref, dict):
+        for k in ("unknown", "speck_area"):
+            if k in d:
+                raise ConfigError(file, k, "give it inside the embedded map, not beside it")
+        return map_from_embedded(as_mapping(ref, file, "map"), file, "map", max_cells)
+    unknown = d.get("unknown", defaults["unknown"])
+    if unknown not in UNKNOWN_AS:
+        raise ConfigError(file, "unknown", f"must be one of {', '.join(UNKNOWN_AS)}, got {_show(unknown)}")
+    speck = as_float(d.get("speck_area", defaults["speck_area"]), file, "speck_area", nonneg=True, limit=MAX_COORD)
+    return load_map(resolve_map_path(ref, file), file, "map", unknown, speck, max_cells)
 
 
 def load_terrain(ref: str, base_dir: str | os.PathLike | None = None, referrer=None, key="terrains") -> Terrain:

@@ -132,11 +132,15 @@ def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _meets_interior(geoms: np.ndarray, union: shapely.Geometry) -> np.ndarray:
-    """True where a geometry meets the *interior* of ``union`` (touching the boundary is not)."""
-    hit = shapely.intersects(geoms, union)
+    """True where a geometry meets the *interior* of ``union`` (touching the boundary is not).
+
+    The prepared ``union`` goes first: shapely uses the preparation of the first argument
+    only (100x faster on a map's few thousand vertices; both predicates are symmetric).
+    """
+    hit = shapely.intersects(union, geoms)
     idx = np.flatnonzero(hit)
     if idx.size:
-        hit[idx] = ~shapely.touches(geoms[idx], union)
+        hit[idx] = ~shapely.touches(union, geoms[idx])
     return hit
 
 
@@ -280,6 +284,9 @@ def grow_rectangle(a, b, obstacles: Sequence[Polygon], box, clearance: float, ma
     L = float(np.linalg.norm(b - a))
     u = (b - a) / L if L > 1e-12 else np.array([1.0, 0.0])
     obs = np.asarray(list(obstacles), dtype=object)
+    # an STRtree picks the obstacles within the clearance (GEOS dwithin, exact); the exact
+    # distance test below then runs on those only: the same answer, fast on map terrains
+    tree = shapely.STRtree(obs) if obs.size else None
 
     def feasible(ext: np.ndarray) -> bool:
         v = _rect_vertices(a, u, ext)
@@ -287,7 +294,11 @@ def grow_rectangle(a, b, obstacles: Sequence[Polygon], box, clearance: float, ma
             return False
         if obs.size == 0:
             return True
-        return bool(np.min(shapely.distance(Polygon(v), obs)) >= clearance - GEOM_TOL)
+        rect = Polygon(v)
+        near = tree.query(rect, predicate="dwithin", distance=clearance)
+        if near.size == 0:
+            return True
+        return bool(np.min(shapely.distance(rect, obs[near])) >= clearance - GEOM_TOL)
 
     ext = np.array([L + margin, margin, margin, margin])
     cell0 = Cell.from_vertices(_rect_vertices(a, u, ext))

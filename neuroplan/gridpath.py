@@ -216,10 +216,10 @@ def build_grid(terrain: Terrain, e: float, inflated, geom_cfg: dict) -> Navigati
             pc = np.column_stack([X.ravel(), Y.ravel()])
             ci = np.flatnonzero(check)
             lines = shapely.linestrings(np.stack([pc[I[ci]], pc[J[ci]]], axis=1))
-            hit = shapely.intersects(lines, union)
+            hit = shapely.intersects(union, lines)  # prepared geometry first (see geometry._meets_interior)
             h = np.flatnonzero(hit)
             if h.size:
-                hit[h] = ~shapely.touches(lines[h], union)
+                hit[h] = ~shapely.touches(union, lines[h])
             keep = np.ones(len(I), bool)
             keep[ci[hit]] = False
             I, J, W = I[keep], J[keep], W[keep]
