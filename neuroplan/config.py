@@ -742,6 +742,9 @@ def resolve_case(exp: Experiment, terrain: Terrain, vehicle: VehicleSpec, planne
             vehicle_from_resolved(resolved)
         except ConfigError as exc:
             raise ConfigError(exp.source, f"overrides.vehicle.{exc.key}", exc.problem) from None
+    from .resources import check_resources
+
+    check_resources(resolved, exp.source)  # issue 15 item 4: absurd counts are bad input
     return resolved
 
 

@@ -275,7 +275,10 @@ def read_image(meta: MapMeta, max_cells: int) -> tuple[np.ndarray, np.ndarray | 
             a = np.asarray(im2, dtype=np.float64) / 255.0
     except ConfigError:
         raise
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
+    except Image.DecompressionBombError as exc:  # Pillow refuses before our size check can see the size
+        raise ConfigError(src, "image", f"{p.name} is too large to decode (more than max_cells = {max_cells} pixels; "
+                                        f"Pillow: {' '.join(str(exc).split())})") from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
         raise ConfigError(src, "image", f"cannot read image {p.name}: {' '.join(str(exc).split())}") from None
     if a.ndim == 2:
         return a[..., None], None

@@ -15,7 +15,14 @@ terrain and the vehicle model and checks:
 (b) **collisions** — at the 10 fine-integration points of every row interval (the row's
     own state and 9 interior points) and at the final row, the footprint disc is outside
     every *uninflated* obstacle and inside the box (shapely distances; the signed clearance
-    must be ≥ −:data:`COLLISION_TOL_M`).
+    must be ≥ −:data:`COLLISION_TOL_M`).  On a terrain made from an occupancy-grid map the
+    disc must also clear the map's own cells, not only the polygons made from them: the
+    blocked cells (occupied, and unknown ones under ``unknown: occupied``), decoded from the
+    map embedded in config.yaml, are indexed by their centres in a k-d tree; for every
+    point the cells whose centre lies within footprint + one cell are taken, and the exact
+    distance from the point to each cell's square (negative inside) minus the footprint
+    radius enters the minimum (:func:`_map_clearances_m`).  Specks the terrain dropped
+    (``speck_area``) are still checked this way.
 (c) **bounds** — the largest |τ_j|/τ_max_j over the executed rows (the last row's input is
     never executed and is ignored) and the largest one-sided velocity ratio over all rows
     (positive values per nu_max, negative per |nu_min|; where nu_min = 0 any negative value
@@ -169,6 +176,34 @@ def _clearances_m(terrain, footprint_m: float, xy: np.ndarray) -> np.ndarray:
     return clear - footprint_m
 
 
+def _map_clearances_m(occupancy, footprint_m: float, xy: np.ndarray) -> np.ndarray:
+    """Signed clearance of the footprint disc from the map's blocked cells (squares), m.
+
+    inf where no blocked cell's centre lies within footprint + one cell of the point (the
+    nearest cell is then farther than the footprint, so it cannot decide a collision).
+    """
+    from scipy.spatial import cKDTree
+
+    out = np.full(len(xy), math.inf)
+    ys, xs = np.nonzero(occupancy.blocked)
+    if xs.size == 0 or len(xy) == 0:
+        return out
+    r = float(occupancy.resolution)
+    x0, y0 = occupancy.origin
+    centres = np.column_stack([x0 + (xs + 0.5) * r, y0 + (ys + 0.5) * r])
+    near = cKDTree(centres).query_ball_point(xy, footprint_m + r)
+    counts = np.fromiter((len(n) for n in near), dtype=int, count=len(near))
+    if counts.sum() == 0:
+        return out
+    pi = np.repeat(np.arange(len(xy)), counts)
+    ci = np.fromiter((c for n in near for c in n), dtype=int, count=int(counts.sum()))
+    d = np.abs(xy[pi] - centres[ci]) - 0.5 * r  # per axis: > 0 outside the square's slab
+    outside = np.hypot(np.maximum(d[:, 0], 0.0), np.maximum(d[:, 1], 0.0))
+    signed = np.where(np.all(d <= 0, axis=1), np.max(d, axis=1), outside)
+    np.minimum.at(out, pi, signed - footprint_m)
+    return out
+
+
 def _velocity_ratio(nu: np.ndarray, nu_min: np.ndarray, nu_max: np.ndarray) -> float:
     """Largest one-sided velocity bound ratio (see the module docstring)."""
     worst = 0.0
@@ -241,6 +276,8 @@ def verify_run(run: str | os.PathLike | Run) -> VerifyResult:
         res.min_clearance_m = -math.inf
     else:
         clear = _clearances_m(terrain, vehicle.footprint, dense[:, :2])
+        if getattr(terrain, "occupancy", None) is not None:  # the map's own cells too
+            clear = np.minimum(clear, _map_clearances_m(terrain.occupancy, vehicle.footprint, dense[:, :2]))
         i = int(np.argmin(clear))
         res.min_clearance_m, res.min_clearance_t_s = float(clear[i]), float(dense_t[i])
     res.collisions_ok = bool(res.min_clearance_m >= -COLLISION_TOL_M)

@@ -112,7 +112,9 @@ def test_verify_empty_folder(tmp_path):
 @pytest.mark.parametrize("terrain,fragment", [
     ("t_start_in_obstacle.yaml", "t_start_in_obstacle.yaml: starts[0]: position (2, 1.75) is inside an inflated obstacle"),
     ("t_walled_off.yaml", "t_walled_off.yaml: goal: no path from start 0"),
-    ("t_self_intersecting.yaml", "t_self_intersecting.yaml: obstacles[1].polygon: non-convex polygon (self-intersecting)"),
+    ("t_self_intersecting.yaml", "t_self_intersecting.yaml: obstacles[1].polygon: self-intersecting polygon"),
+    ("t_map_yaw.yaml", "t_mapserver_yaw.yaml: origin[2]: origin yaw = 0.5 rad"),
+    ("t_map_start_occupied.yaml", "t_map_start_occupied.yaml: starts[0]: position (2, 1.5) is in an occupied map cell"),
     ("t_huge_box.yaml", "t_huge_box.yaml: box: the box needs a grid"),
     ("malformed_yaml.yaml", "malformed_yaml.yaml: -: invalid YAML"),
     ("no_such_terrain", "terrain: unknown terrain name 'no_such_terrain'"),

@@ -17,14 +17,19 @@ from typing import Iterable
 
 import numpy as np
 import shapely
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
+from matplotlib.patches import PathPatch
+from matplotlib.path import Path as MplPath
 from matplotlib.patches import Circle
 from matplotlib.patches import Polygon as MplPolygon
 
 from ..config import ConfigError, Terrain, load_defaults, load_terrain, load_vehicle
 
 #: every layer draw_terrain knows
-LAYERS = ("box", "obstacles", "inflated", "corridors", "path", "waypoints", "starts", "goal")
+LAYERS = ("map", "box", "obstacles", "inflated", "corridors", "path", "waypoints", "starts", "goal")
+#: grey levels of the map layer: free, occupied, unknown (as map_server's images draw them)
+MAP_GREYS = (1.0, 0.0, 0.80)
 
 OBSTACLE_COLOR = "0.25"
 INFLATED_COLOR = "0.85"
@@ -42,6 +47,19 @@ def _polygon_rings(geom) -> list[np.ndarray]:
     return [np.asarray(p.exterior.coords) for p in parts]
 
 
+def _region_patch(geom, **kw) -> PathPatch:
+    """One patch for a shapely (Multi)Polygon, holes included (a compound path)."""
+    verts, codes = [], []
+    for poly in getattr(geom, "geoms", [geom]) if not geom.is_empty else []:
+        for ring in (poly.exterior, *poly.interiors):
+            xy = np.asarray(ring.coords)
+            verts.append(xy)
+            codes.append(np.concatenate([[MplPath.MOVETO], np.full(len(xy) - 2, MplPath.LINETO), [MplPath.CLOSEPOLY]]))
+    if not verts:
+        return PathPatch(MplPath(np.zeros((1, 2)), [MplPath.MOVETO]), **kw)
+    return PathPatch(MplPath(np.vstack(verts), np.concatenate(codes).astype(np.uint8)), **kw)
+
+
 def _heading_arrow(ax, x: float, y: float, psi: float, length: float, color: str) -> None:
     ax.annotate("", xy=(x + length * math.cos(psi), y + length * math.sin(psi)), xytext=(x, y),
                 arrowprops=dict(arrowstyle="-|>", color=color, lw=1.5), zorder=6)
@@ -51,7 +69,9 @@ def draw_terrain(ax, route_or_terrain, show: Iterable[str] = LAYERS, *, start_in
                  label_waypoints: bool = True, corridor_cmap: str = "tab10") -> None:
     """Draw a terrain, or a route on its terrain, on ``ax`` (metres, equal aspect).
 
-    Layers (``show``): ``box``; ``obstacles`` (filled dark grey); ``inflated`` (light fill,
+    Layers (``show``): ``map`` (a map terrain's occupancy grid as an image underneath: free
+    white, occupied black, unknown grey; the obstacles are then drawn translucent over it);
+    ``box``; ``obstacles`` (filled dark grey); ``inflated`` (light fill,
     dashed outline, needs a Route); ``corridors`` (thin coloured outlines, one per segment);
     ``path`` (the grid path, thin line); ``waypoints`` (dots, discs B(p̄_j, r_j), indices);
     ``starts`` (the route's start, or every start of a terrain, with heading arrows);
@@ -64,15 +84,27 @@ def draw_terrain(ax, route_or_terrain, show: Iterable[str] = LAYERS, *, start_in
     span = max(xmax - xmin, ymax - ymin)
     arrow = 0.05 * span
 
+    occupancy = getattr(terrain, "occupancy", None)
+    on_map = occupancy is not None and "map" in show
+    if on_map:
+        grey = np.asarray(MAP_GREYS)[occupancy.state]
+        ax.imshow(grey, cmap="gray", vmin=0.0, vmax=1.0, origin="lower", extent=occupancy.extent,
+                  interpolation="nearest", zorder=0.5)
     if "box" in show:
         ax.plot([xmin, xmax, xmax, xmin, xmin], [ymin, ymin, ymax, ymax, ymin], color="k", lw=1.2, zorder=1)
     if route is not None and "inflated" in show:
-        for ring in _polygon_rings(shapely.union_all(route.inflated)):
-            ax.add_patch(MplPolygon(ring, closed=True, facecolor=INFLATED_COLOR, edgecolor="0.55", ls="--",
-                                    lw=0.8, zorder=1.5))
-    if "obstacles" in show:
-        for obs in terrain.obstacles:
-            ax.add_patch(MplPolygon(obs, closed=True, facecolor=OBSTACLE_COLOR, edgecolor="k", lw=0.8, zorder=2))
+        # with holes: around a map's free space the inflated walls are one region with a hole
+        ax.add_patch(_region_patch(shapely.union_all(route.inflated), facecolor=INFLATED_COLOR,
+                                   edgecolor="0.55", ls="--", lw=0.8, zorder=1.5, alpha=0.6 if on_map else 1.0))
+    if "obstacles" in show and len(terrain.obstacles):
+        # one collection for all obstacles: a map's hundreds of polygons draw in a blink
+        if on_map:
+            coll = PolyCollection(list(terrain.obstacles), closed=True, facecolor=(0.85, 0.3, 0.1, 0.45),
+                                  edgecolor="none", zorder=2)
+        else:
+            coll = PolyCollection(list(terrain.obstacles), closed=True, facecolor=OBSTACLE_COLOR, edgecolor="k",
+                                  lw=0.8, zorder=2)
+        ax.add_collection(coll)
     if route is not None and "corridors" in show:
         colors = _colors(corridor_cmap, len(route.cells))
         for j, cell in enumerate(route.cells):

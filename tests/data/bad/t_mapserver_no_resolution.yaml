@@ -1,0 +1,7 @@
+# map_server YAML for the bad-input corpus (no_resolution)
+image: map_room.pgm
+mode: trinary
+origin: [0.0, 0.0, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196

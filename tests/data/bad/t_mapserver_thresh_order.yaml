@@ -1,0 +1,8 @@
+# map_server YAML for the bad-input corpus (thresh_order)
+image: map_room.pgm
+mode: trinary
+resolution: 0.05
+origin: [0.0, 0.0, 0.0]
+negate: 0
+occupied_thresh: 0.6
+free_thresh: 0.8

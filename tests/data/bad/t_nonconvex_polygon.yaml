@@ -1,9 +1,0 @@
-# bad terrain for the bad-input corpus (tests/test_bad_inputs.py)
-box: [0, 4, 0, 3]
-inflation: 0.2
-obstacles:
-  - rect: [1.8, 2.2, 1.9, 3.0]
-  - polygon: [[2.6, 2.2], [3.6, 2.2], [3.6, 2.8], [3.1, 2.4], [2.6, 2.8]]
-starts: [[0.7, 1.0, 0.0]]
-goal: [3.0, 1.2, 0.0]
-
