@@ -8,7 +8,8 @@ exceeds ``memory_fraction`` of the physical memory. The constants live in
 ``configs/resources.yaml``; the estimate, in bytes, is
 
     overhead_bytes
-    + bytes_per_grid_cell · (grid cells of the box at geometry.grid_cell)
+    + bytes_per_grid_cell · (grid cells of the box at geometry.grid_cell, at most
+                             geometry.max_grid_cells: larger grids are refused anyway)
     + bytes_per_map_cell · (cells of the terrain's occupancy map, if any)
     + 8 · population · (n_r + n_g + n_h + n + 2) · n · TEMPORARIES
 
@@ -58,6 +59,8 @@ def estimate_bytes(resolved: dict, settings: dict | None = None) -> tuple[float,
     box = t["box"]
     cell = float(geom["grid_cell"])
     grid_cells = ((float(box[1]) - float(box[0])) / cell + 1) * ((float(box[3]) - float(box[2])) / cell + 1)
+    # a grid above geometry.max_grid_cells is refused by the grid code with its own message
+    grid_cells = min(grid_cells, float(geom["max_grid_cells"]))
     map_cells = 0
     if isinstance(t.get("map"), dict):
         ny, nx = t["map"]["shape"]
