@@ -80,7 +80,7 @@ def main(out: Path = Path(__file__).with_name("warehouse.pgm")) -> None:
         img[ragged((np.abs(u) <= 0.5) & (np.abs(v) <= 0.6), 0.3)] = OCC
 
     # irregular clutter: blobs with a noisy radius (crates, a forklift, rubbish)
-    for (cx, cy, r0) in ((6.0, 0.5, 0.4), (16.8, 10.4, 0.45), (0.6, 10.2, 0.35), (12.6, 4.4, 0.25)):
+    for (cx, cy, r0) in ((6.0, 0.5, 0.4), (16.8, 10.4, 0.45), (0.6, 10.2, 0.35), (4.2, 10.55, 0.25)):
         ang = np.arctan2(Y - cy, X - cx)
         k = rng.integers(3, 7)
         phase = rng.uniform(0, 2 * np.pi, size=3)
