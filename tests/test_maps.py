@@ -18,7 +18,13 @@ import yaml
 from PIL import Image
 
 from neuroplan import maps
-from neuroplan.config import ConfigError, load_defaults, load_terrain, load_vehicle, terrain_from_dict
+from neuroplan.config import (
+    ConfigError,
+    load_defaults,
+    load_terrain,
+    load_vehicle,
+    terrain_from_dict,
+)
 from neuroplan.gridpath import plan_routes
 from neuroplan.vehicles import make_vehicle
 
@@ -295,7 +301,8 @@ def test_terrain_command_draws_over_the_map(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- resources
 def test_resource_estimate(tmp_path):
-    from neuroplan.config import Experiment, load_terrain as lt, resolve_case
+    from neuroplan.config import Experiment, resolve_case
+    from neuroplan.config import load_terrain as lt
     from neuroplan.resources import check_resources, estimate_bytes
 
     exp = Experiment("x", (lt("quick"),), ("quick",), (load_vehicle("uwv"),), ("ndp",), None, (0,), tmp_path, {})

@@ -19,10 +19,9 @@ import numpy as np
 import shapely
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
-from matplotlib.patches import PathPatch
-from matplotlib.path import Path as MplPath
-from matplotlib.patches import Circle
+from matplotlib.patches import Circle, PathPatch
 from matplotlib.patches import Polygon as MplPolygon
+from matplotlib.path import Path as MplPath
 
 from ..config import ConfigError, Terrain, load_defaults, load_terrain, load_vehicle
 
