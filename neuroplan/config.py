@@ -5,7 +5,8 @@ the CLI prints it on stderr and exits with code 2 before anything is written.
 
 Objects built here:
 
-* :class:`Terrain` (SPEC §9 terrain YAML): box, obstacles as convex CCW vertex arrays,
+* :class:`Terrain` (SPEC §9 terrain YAML): box, obstacles as simple (convex or not) CCW vertex
+  arrays, optionally from an occupancy-grid map (``map:``, :mod:`neuroplan.maps`),
   starts, goal, optional hand-made free-space cells.
 * :class:`VehicleSpec` (``configs/vehicles/*.yaml``): model name, physical parameters,
   bounds, footprint, horizon defaults (SPEC §1).

@@ -320,3 +320,17 @@ def test_resource_estimate(tmp_path):
     with pytest.raises(ConfigError) as ei:
         resolve_case(exp2, exp.terrains[0], exp.vehicles[0], "ndp", 0, 0)
     assert ei.value.key == "cno.particles" and math.isfinite(est)
+
+
+def test_verify_checks_the_cells_of_a_dropped_speck(tmp_path):
+    """With speck_area set, the polygons miss the speck; the verifier's cell check does not."""
+    from neuroplan.verify import _clearances_m, _map_clearances_m
+
+    img = room()
+    img[30, 40:42] = OCC  # a two-pixel speck (a thin pole) at x 2.0..2.1, y 1.5..1.55
+    t = load_terrain(str(_map_terrain(tmp_path, img, extra="speck_area: 0.01\n")))
+    xy = np.column_stack([np.linspace(1.0, 3.0, 81), np.full(81, 1.525)])  # a line through the pole
+    by_polygons = _clearances_m(t, 0.2, xy)
+    by_cells = _map_clearances_m(t.occupancy, 0.2, xy)
+    assert by_polygons.min() > 0  # the dropped speck is no polygon
+    assert by_cells.min() < -0.2  # but the footprint runs over its cells
