@@ -52,7 +52,6 @@ from __future__ import annotations
 import base64
 import math
 import os
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -150,9 +149,9 @@ class OccupancyMap:
 
     def to_dict(self) -> dict:
         """The embedded form written into a resolved config (round-trips through
-        :func:`map_from_embedded`): geometry, options and the cell states, zlib + base64."""
+        :func:`map_from_embedded`): geometry, options and the cell states (:func:`encode_state`)."""
         return {
-            "source": self.source,
+            "source": Path(self.source).name,  # the file name only: the checkout's location is no content
             "resolution": float(self.resolution),
             "origin": [float(self.origin[0]), float(self.origin[1]), 0.0],
             "shape": [self.ny, self.nx],
@@ -163,25 +162,52 @@ class OccupancyMap:
 
 
 # ----------------------------------------------------------------------------- encoding
+# The embedded cells: the row-major states (rows from the lowest y) as runs, each run one
+# unsigned LEB128 varint of (length << 2 | state), the bytes in base64. Deterministic
+# (unlike a compressor's output, which may change with the zlib build), so the text, which
+# enters the run config's hash, depends on the cells alone.
 def encode_state(state: np.ndarray) -> str:
-    """Cell states (uint8) as base64 of their zlib-compressed bytes (row-major)."""
-    return base64.b64encode(zlib.compress(np.ascontiguousarray(state, dtype=np.uint8).tobytes(), 9)).decode("ascii")
+    """Cell states (uint8, values 0..2) as base64 of run-length varints (see above)."""
+    f = np.ascontiguousarray(state, dtype=np.uint8).ravel()
+    if f.size == 0:
+        return ""
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(f)) + 1])
+    lens = np.diff(np.concatenate([starts, [f.size]])).astype(np.uint64)
+    x = (lens << np.uint64(2)) | f[starts].astype(np.uint64)
+    k = np.arange(10, dtype=np.uint64)
+    groups = (x[:, None] >> (np.uint64(7) * k[None, :])) & np.uint64(0x7F)
+    nbytes = 1 + np.sum((x[:, None] >> (np.uint64(7) * k[None, 1:])) > 0, axis=1)  # groups up to the top set bit
+    used = np.arange(10)[None, :] < nbytes[:, None]
+    cont = np.arange(10)[None, :] < (nbytes - 1)[:, None]
+    out = (groups | np.where(cont, np.uint64(0x80), np.uint64(0))).astype(np.uint8)[used]
+    return base64.b64encode(out.tobytes()).decode("ascii")
 
 
 def decode_state(text: Any, shape, file, key: str) -> np.ndarray:
+    """Inverse of :func:`encode_state`; ConfigError(file, key) for anything malformed."""
     from .config import ConfigError
 
     ny, nx = shape
     try:
-        raw = zlib.decompress(base64.b64decode(str(text), validate=True), bufsize=ny * nx + 1)
-    except (ValueError, zlib.error) as exc:
-        raise ConfigError(file, key, f"not a base64 zlib stream of cell states: {exc}") from None
-    if len(raw) != ny * nx:
-        raise ConfigError(file, key, f"holds {len(raw)} cells, expected {ny} x {nx} = {ny * nx}")
-    state = np.frombuffer(raw, dtype=np.uint8).reshape(ny, nx).copy()
-    if state.size and state.max() > UNKNOWN:
-        raise ConfigError(file, key, f"cell states must be 0 (free), 1 (occupied) or 2 (unknown), got {int(state.max())}")
-    return state
+        raw = np.frombuffer(base64.b64decode(str(text), validate=True), dtype=np.uint8)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(file, key, f"not base64: {exc}") from None
+    last = (raw & 0x80) == 0
+    if raw.size == 0 or not last[-1]:
+        raise ConfigError(file, key, "truncated run-length data")
+    ends = np.flatnonzero(last)
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    pos = np.arange(raw.size) - np.repeat(starts, ends - starts + 1)
+    if pos.max(initial=0) > 9:
+        raise ConfigError(file, key, "a run length does not fit 64 bits")
+    vals = (raw & 0x7F).astype(np.uint64) << (np.uint64(7) * pos.astype(np.uint64))
+    x = np.add.reduceat(vals, starts)
+    lens, states = (x >> np.uint64(2)).astype(np.int64), (x & np.uint64(3)).astype(np.uint8)
+    if np.any(lens < 1) or np.any(states > UNKNOWN):
+        raise ConfigError(file, key, "cell states must be 0 (free), 1 (occupied) or 2 (unknown) in runs of >= 1 cell")
+    if int(lens.sum()) != ny * nx:
+        raise ConfigError(file, key, f"holds {int(lens.sum())} cells, expected {ny} x {nx} = {ny * nx}")
+    return np.repeat(states, lens).reshape(ny, nx)
 
 
 # ----------------------------------------------------------------------------- map YAML

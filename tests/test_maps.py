@@ -334,3 +334,21 @@ def test_verify_checks_the_cells_of_a_dropped_speck(tmp_path):
     by_cells = _map_clearances_m(t.occupancy, 0.2, xy)
     assert by_polygons.min() > 0  # the dropped speck is no polygon
     assert by_cells.min() < -0.2  # but the footprint runs over its cells
+
+
+def test_embedded_cells_encoding(tmp_path):
+    rng = np.random.default_rng(1)
+    for a in (rng.integers(0, 3, (7, 9)).astype(np.uint8), np.zeros((300, 200), np.uint8),
+              np.concatenate([np.zeros(2**21 + 3, np.uint8), np.ones(5, np.uint8)]).reshape(1, -1)):
+        text = maps.encode_state(a)
+        assert np.array_equal(maps.decode_state(text, a.shape, "f", "k"), a)
+    good = maps.encode_state(np.zeros((2, 2), np.uint8))
+    for bad, shape in (("@@", (2, 2)), (good, (3, 3)), (maps.encode_state(np.full((2, 2), 3, np.uint8)), (2, 2)),
+                       ("gA==", (2, 2))):  # not base64, wrong count, state 3, truncated varint
+        with pytest.raises(ConfigError):
+            maps.decode_state(bad, shape, "f", "k")
+    # the embedded form names the map file, not where the checkout lives
+    img = room()
+    d1 = load_terrain(str(_map_terrain(tmp_path / "x" if (tmp_path / "x").mkdir() is None else tmp_path, img))).to_dict()
+    d2 = load_terrain(str(_map_terrain(tmp_path / "y" if (tmp_path / "y").mkdir() is None else tmp_path, img))).to_dict()
+    assert d1 == d2 and d1["map"]["source"] == "floor.yaml"
