@@ -19,10 +19,11 @@ terrain and the vehicle model and checks:
     disc must also clear the map's own cells, not only the polygons made from them: the
     blocked cells (occupied, and unknown ones under ``unknown: occupied``), decoded from the
     map embedded in config.yaml, are indexed by their centres in a k-d tree; for every
-    point the cells whose centre lies within footprint + one cell are taken, and the exact
-    distance from the point to each cell's square (negative inside) minus the footprint
-    radius enters the minimum (:func:`_map_clearances_m`).  Specks the terrain dropped
-    (``speck_area``) are still checked this way.
+    point the cells whose centre lies within (distance to the nearest centre + half a cell
+    diagonal) are taken, and the exact distance from the point to each cell's square
+    (negative inside) minus the footprint radius enters the minimum
+    (:func:`_map_clearances_m`).  Specks the terrain dropped (``speck_area``) are still
+    checked this way.
 (c) **bounds** — the largest |τ_j|/τ_max_j over the executed rows (the last row's input is
     never executed and is ignored) and the largest one-sided velocity ratio over all rows
     (positive values per nu_max, negative per |nu_min|; where nu_min = 0 any negative value
@@ -179,8 +180,9 @@ def _clearances_m(terrain, footprint_m: float, xy: np.ndarray) -> np.ndarray:
 def _map_clearances_m(occupancy, footprint_m: float, xy: np.ndarray) -> np.ndarray:
     """Signed clearance of the footprint disc from the map's blocked cells (squares), m.
 
-    inf where no blocked cell's centre lies within footprint + one cell of the point (the
-    nearest cell is then farther than the footprint, so it cannot decide a collision).
+    Exact: with d0 the distance from a point to the nearest cell centre, every square nearer
+    than that centre's square has its centre within d0 + (half diagonal) of the point, so
+    those cells are the candidates. inf only for a map without blocked cells.
     """
     from scipy.spatial import cKDTree
 
@@ -191,7 +193,9 @@ def _map_clearances_m(occupancy, footprint_m: float, xy: np.ndarray) -> np.ndarr
     r = float(occupancy.resolution)
     x0, y0 = occupancy.origin
     centres = np.column_stack([x0 + (xs + 0.5) * r, y0 + (ys + 0.5) * r])
-    near = cKDTree(centres).query_ball_point(xy, footprint_m + r)
+    tree = cKDTree(centres)
+    d0, _ = tree.query(xy)
+    near = tree.query_ball_point(xy, d0 + 0.5 * math.sqrt(2.0) * r * (1 + 1e-9) + 1e-12)
     counts = np.fromiter((len(n) for n in near), dtype=int, count=len(near))
     if counts.sum() == 0:
         return out

@@ -184,7 +184,7 @@ def test_specks_kept_unless_asked_and_verify_still_sees_them(tmp_path):
     assert d[0] == pytest.approx(1.7 - 1.55 - 0.2)  # the disc overlaps the speck: a collision
     assert d[1] == pytest.approx(math.hypot(1.2 - 1.05, 1.56 - 1.55) - 0.2)
     assert d[2] == pytest.approx(-0.025 - 0.2)  # the centre inside the cell
-    assert d[3] == math.inf  # no blocked cell within footprint + one cell
+    assert d[3] == pytest.approx(min(2.5 - 1.55, 2.9 - 2.5) - 0.2)  # the top wall (y >= 2.9) is nearer
 
 
 def test_walls_around_free_space_become_simple_pieces(tmp_path):
