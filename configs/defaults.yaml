@@ -20,6 +20,7 @@ problem:
   obstacle_scale: 0.1          # m; G is divided by this (constraints of unit size)
   jit: true                    # compile the problem functions to C (gcc), cached in ~/.cache/neuroplan
   bound_margin: 0.002          # velocity bounds (4c) backed off by this fraction of their scale
+  S: 0.0                       # input-rate weight: J gains h sum ||x_k - x_{k-1}||^2 S (SPEC §3 rev. 2); chosen by measurement below
 neuro:
   rho: 100.0                   # augmented-Lagrangian penalty (on scaled constraints)
   eps: 1.0                     # time constant epsilon of model (3), neuronal seconds
@@ -48,8 +49,8 @@ cno:
   wavelet_zeta: 2.0
   budget_s: 20.0               # wall-clock budget per solve; best feasible point or backup on expiry
 procedure:
-  kappa: 0.1                   # m/rad, progress measure V_i
-  kappa_terminal: 0.01         # m/rad, terminal progress ||p - p_d|| + kappa_terminal |psi - psi_d|
+  kappa: 0.1                   # heading weight of the smooth progress V_s = D + kappa (D - d.[cos psi, sin psi]) of (4g)
+  kappa_terminal: 0.01         # m, terminal progress D + 2 kappa_terminal (1 - cos(psi - psi_d)) of (5)'s (4g)
   terminal_reach: 0.01         # m; terminal auxiliary control drives to p_d beyond this, else turns to psi_d
   success_pos: 0.05            # m
   success_psi: 0.1             # rad

@@ -485,7 +485,7 @@ _RANGES = {
     "geometry.grid_cell": (1e-6, MAX_COORD), "geometry.beta": (1e-6, 1e12),
     "geometry.inflation_extra": (0.0, MAX_COORD), "geometry.corridor_margin_extra": (0.0, MAX_COORD),
     "geometry.waypoint_radius_max": (0.0, MAX_COORD), "geometry.waypoint_radius_factor": (0.0, MAX_COORD),
-    "neuro.nu_up": (1.0, 1e6),
+    "neuro.nu_up": (1.0, 1e6), "problem.S": (0.0, 1e6),
 }
 
 

@@ -61,6 +61,13 @@ class ProblemData:
     cells_b: list  # per cell, (F_k,) offsets
     n_cells: int
     f_scale: float = 1.0
+    # revision 2 (SPEC §3 "Acceptance inside the problem"); the defaults switch (4f)/(4g) off
+    x_prev: np.ndarray | None = None  # (m,) normalised input executed last (input-rate term); None = 0
+    f_mask: np.ndarray | None = None  # (n_cells,) 1 for the cells of (4f) (those containing the anchor)
+    f_rhs: float = _PAD  # (4f): G_f(p_K) <= f_rhs (m); _PAD switches (4f) off
+    anchor: np.ndarray | None = None  # (2,) point of (4f)/(4g): the waypoint (or p_{i-1} while recovering)
+    v_ref: float = _PAD  # (4g): V_s(z_K) <= v_ref (m), the extended backup's value; _PAD switches it off
+    kappa: float = 0.0  # heading weight of V_s (procedure.kappa, or procedure.kappa_terminal for (5))
 
 
 class HorizonProblem:
@@ -83,9 +90,13 @@ class HorizonProblem:
         self._build()
 
     # ------------------------------------------------------------------ parameters
+    #: parameters of revision 2 after the cells: x_prev (m), f_mask (C), f_rhs, anchor (2), v_ref, kappa
+    def n_param_extra(self) -> int:
+        return self.m + self.max_cells + 5
+
     @property
     def n_param(self) -> int:
-        return self.nx + 3 + self.max_cells * self.max_facets * 3 + 2
+        return self.nx + 3 + self.max_cells * self.max_facets * 3 + 2 + self.n_param_extra()
 
     def pack(self, data: ProblemData) -> np.ndarray:
         """ProblemData -> the CasADi parameter vector (padding unused facets and cells)."""
@@ -105,8 +116,15 @@ class HorizonProblem:
                 # unused facets: 0.p - PAD = -PAD, never the max
             else:
                 b[k, :] = -_PAD  # unused cell: 0.p + PAD = +PAD, never the min
+        xp = np.zeros(self.m) if data.x_prev is None else np.asarray(data.x_prev, float).reshape(self.m)
+        fm = np.zeros(C)
+        fm[:nc] = 1.0 if data.f_mask is None else np.asarray(data.f_mask, float).reshape(nc)
+        if not fm.any():
+            raise ValueError("(4f) needs at least one cell")
+        anc = np.asarray(data.target, float)[:2] if data.anchor is None else np.asarray(data.anchor, float).reshape(2)
         return np.concatenate([np.asarray(data.z0, float), np.asarray(data.target, float), A.ravel(), b.ravel(),
-                               [float(nc), float(data.f_scale)]])
+                               [float(nc), float(data.f_scale)], xp, fm,
+                               [float(data.f_rhs)], anc, [float(data.v_ref), float(data.kappa)]])
 
     # ------------------------------------------------------------------ symbolic
     def _build(self) -> None:
@@ -123,12 +141,19 @@ class HorizonProblem:
         bb = p[o:o + C * F]
         o += C * F
         n_c, f_scale = p[o], p[o + 1]
+        o += 2
+        x_prev = p[o:o + m]
+        o += m
+        f_mask = p[o:o + C]
+        o += C
+        f_rhs, anchor, v_ref, kappa_v = p[o], p[o + 1:o + 3], p[o + 3], p[o + 4]
 
         tau_max = V.tau_max
         s = V.nu_scale
         Q, R, P, xi = c["Q"], c["R"], c["P"], c["xi"]
         h = V.h
         bm = float(c.get("bound_margin", 0.0))
+        S_rate = float(c.get("S", 0.0))
 
         z = [z0[i] for i in range(nx)]
         res = []  # Gauss-Newton residuals
@@ -143,6 +168,10 @@ class HorizonProblem:
             res += [math.sqrt(h * Q) * (px - tgt[0]), math.sqrt(h * Q) * (py - tgt[1])]
             res += [math.sqrt(h * R) * nu[j] / s[j] for j in range(nv)]
             res += [math.sqrt(h * P) * x[k * m + j] for j in range(m)]
+            if S_rate > 0:
+                # input rate h ||x_k - x_{k-1}||^2_S, x_{-1} the input executed last (SPEC §3, revision 2)
+                res += [math.sqrt(h * S_rate) * (x[k * m + j] - (x_prev[j] if k == 0 else x[(k - 1) * m + j]))
+                        for j in range(m)]
             if self.kind == "terminal":
                 qp = math.sqrt(h * c["q_psi"])
                 res += [qp * (ca.cos(psi) - ca.cos(tgt[2])), qp * (ca.sin(psi) - ca.sin(tgt[2]))]
@@ -169,14 +198,22 @@ class HorizonProblem:
             # (4e) |nu_Kj| <= tol, backed off like (4c) so an accepted point keeps the true tolerance
             g_term += [(z[3 + j] - tol) / s[j] + bm, (-z[3 + j] - tol) / s[j] + bm]
         h_eq = [z[3 + j] / s[j] for j in V.rest_equal]
+        # (4f) the plan's end sees the anchor: p_K in a cell that contains it (smooth like (4d),
+        # over the cells of f_mask), relative to f_rhs (0, or the extended backup's own value)
+        g_f = (self._G(pxK, pyK, A, bb, ca.sum1(f_mask), mask=f_mask) - f_rhs) / c["obstacle_scale"]
+        # (4g) progress: smooth V at the plan's end no worse than the extended backup's
+        g_v = (self._V(pxK, pyK, psiK, anchor, tgt, kappa_v, c["eps_h"]) - v_ref) / c["obstacle_scale"]
 
         r = ca.vertcat(*res)
         f_raw = ca.sumsqr(r) + f_rest
         f = f_raw / f_scale
-        g = ca.vertcat(*g_vel, *g_obs, *g_term)
+        g = ca.vertcat(*g_vel, *g_obs, *g_term, g_f, g_v)
         heq = ca.vertcat(*h_eq)
         self.n_r, self.n_g, self.n_h = r.numel(), g.numel(), heq.numel()
         self.n_gvel, self.n_gobs = len(g_vel), len(g_obs)
+        #: indices into g of (4f) and (4g) (the last two rows)
+        self.i_gf, self.i_gv = self.n_g - 2, self.n_g - 1
+        self.f_progress = ca.Function("progress", [x, p], [g_f, g_v])
         self.x_sym, self.p_sym = x, p
         self.f_sym, self.f_raw_sym, self.g_sym, self.h_sym = f, f_raw, g, heq
         inv_fs = 1.0 / f_scale
@@ -201,15 +238,37 @@ class HorizonProblem:
             # the Hessian (metric 'newton' only) stays interpreted: it is large to compile
             self.f_fgh, self.f_derivs = compiled(self.f_fgh, FAST_FLAGS), compiled(self.f_derivs, FAST_FLAGS)
 
-    def _G(self, px, py, A, b, n_c):
-        """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1)."""
+    def _G(self, px, py, A, b, n_c, mask=None):
+        """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1).
+
+        With ``mask`` (C,) of 0/1 only the cells with mask 1 take part (the others are moved
+        _PAD outside); n_c is then the number of those cells. (4f) uses this.
+        """
         beta = self.beta
         C, F = self.max_cells, self.max_facets
         vals = []
         for k in range(C):
             a = [A[k * F + j, 0] * px + A[k * F + j, 1] * py - b[k * F + j] for j in range(F)]
-            vals.append(_smax(a, beta))
+            v = _smax(a, beta)
+            vals.append(v if mask is None else v + (1 - mask[k]) * _PAD)
         return -_smax([-v for v in vals], beta) + ca.log(n_c) / beta
+
+    def _V(self, px, py, psi, anchor, tgt, kappa, eps):
+        """Smooth progress measure V_s of (4g) at the plan's end (metres).
+
+        Problem (4): V_s = D + kappa (D - d.[cos psi, sin psi]), d = anchor - p, D = sqrt(|d|^2 + eps^2):
+        the distance plus kappa times the heading part of the navigation function (the same
+        smoothing as J's heading term). Unlike |bearing - psi| it vanishes at the anchor, so
+        it stays well conditioned beside a waypoint. Problem (5): V_s = D + 2 kappa (1 - cos(psi - psi_d)),
+        d = p_d - p (see :func:`progress_value`, the same formula in numpy).
+        """
+        if self.kind == "terminal":
+            dx, dy = tgt[0] - px, tgt[1] - py
+            D = ca.sqrt(dx * dx + dy * dy + eps ** 2)
+            return D + 2 * kappa * (1 - ca.cos(psi - tgt[2]))
+        dx, dy = anchor[0] - px, anchor[1] - py
+        D = ca.sqrt(dx * dx + dy * dy + eps ** 2)
+        return D + kappa * (D - (dx * ca.cos(psi) + dy * ca.sin(psi)))
 
     # ------------------------------------------------------------------ numeric, batched
     def _call(self, fun: ca.Function, args: list[np.ndarray], shapes: list[tuple]) -> list[np.ndarray]:

@@ -31,8 +31,14 @@ import numpy as np
 import pandas as pd
 import shapely
 
+from .acceptance import (
+    acceptance_reason,
+    navigation_context,
+    switch_ready,
+    terminal_context,
+    terminal_ready,
+)
 from .config import Terrain, terrain_from_resolved, vehicle_from_resolved
-from .geometry import cells_for_waypoint, segment_visible
 from .gridpath import Route, plan_route
 from .problems import HorizonProblem, ProblemData
 from .solvers.cno import SolveResult
@@ -111,26 +117,6 @@ class SafetyChecker:
         return ""
 
 
-def progress_measure(z: np.ndarray, p: np.ndarray, kappa: float) -> float:
-    """V_i(z) = ||p_i - p|| + kappa |wrap(bearing(p -> p_i) - psi)| (SPEC §4.3)."""
-    d = np.asarray(p[:2]) - z[:2]
-    dist = float(np.hypot(*d))
-    if dist < 1e-9:
-        return 0.0
-    return dist + kappa * abs(wrap_angle(float(np.arctan2(d[1], d[0]) - z[2])))
-
-
-def terminal_measure(z: np.ndarray, goal: np.ndarray, kappa: float) -> float:
-    """||p - p_d|| + kappa |wrap(psi - psi_d)|: progress of the terminal phase.
-
-    kappa (``procedure.kappa_terminal``) is small (0.01 m/rad): reaching the goal position
-    counts for more than its heading, so that driving into the goal and then turning in
-    place (the terminal auxiliary control) is progress, while resting beside the goal with
-    the right heading is not.
-    """
-    return float(np.hypot(*(z[:2] - goal[:2]))) + kappa * abs(wrap_angle(float(z[2] - goal[2])))
-
-
 def success(z: np.ndarray, goal: np.ndarray, V: Vehicle, pc: dict) -> bool:
     """SPEC §3 success test: position, heading and rest."""
     return (float(np.hypot(*(z[:2] - goal[:2]))) <= pc["success_pos"]
@@ -163,17 +149,12 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     solvers = {"navigate": solver_factory(prob_nav), "terminal": solver_factory(prob_term)}
     budget = float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp" else float(resolved["ipopt"]["budget_s"])
     checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=2.0 * float(resolved["cno"]["feas_tol"]))
-    kappa = float(prc["kappa"])
-    kappa_t = float(prc["kappa_terminal"])
+    beta = float(gcfg["beta"])
+    feas_tol = float(resolved["cno"]["feas_tol"])
     K, ne = V.K, V.n_exec
     nb = K - ne  # backup length on [t, t + dT]
-    wps, radii = route.waypoints, route.radii
-    N = len(wps)
+    N = route.n_waypoints
     goal = route.goal
-    union = route.union
-
-    def visible(a, b) -> bool:
-        return segment_visible(a[:2], b[:2], union)
 
     z = V.rest_state(*route.start)
     t = 0.0
@@ -191,41 +172,33 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     eps_t = 1e-9
     while t < V.Tp - eps_t:
         if phase == "navigation":
-            if np.hypot(*(z[:2] - goal[:2])) <= radii[-1] and visible(goal, backup_z[-1]) and i == N - 1:
+            if terminal_ready(route, i, z, backup_z[-1], beta):
                 phase = "terminal"
                 continue
-            target_xy = wps[i]
-            prev_xy = wps[i - 1] if i > 0 else route.start[:2]
-            recovering = not visible(target_xy, backup_z[-1])
-            aux_to = target_xy if not recovering else prev_xy
-            kind, target = "navigate", np.array([target_xy[0], target_xy[1], 0.0])
-            cells = cells_for_waypoint(route.cells, i)
+            # 1. extend the backup by the auxiliary control (a feasible point of (4a)-(4g)), the
+            # anchor of (4f)/(4g) (waypoint i, or waypoint i-1 while recovering)
+            ctx = navigation_context(V, route, i, backup_tau, backup_z, pcfg, prc, beta)
         else:
             ok_now = success(z, goal, V, prc)
             if ok_now and success_prev:
                 break
             success_prev = ok_now
-            recovering = False
             # terminal auxiliary control in two stages: reach the goal position, then turn in
             # place to the goal heading (a nonholonomic vehicle cannot remove a lateral
             # offset without leaving the goal heading first)
-            aux_to = goal[:2] if np.hypot(*(backup_z[-1][:2] - goal[:2])) > prc["terminal_reach"] else None
-            kind, target = "terminal", goal.copy()
-            cells = cells_for_waypoint(route.cells, N - 1)
-        # 1. extend the backup by the auxiliary control (a feasible candidate ending at rest)
-        if aux_to is None:
-            ext_tau, ext_z = V.auxiliary_turn(backup_z[-1], float(goal[2]), V.Tc)
-        else:
-            ext_tau, ext_z = V.auxiliary_control(backup_z[-1], np.asarray(aux_to, float), V.Tc)
-        bk_tau = np.vstack([backup_tau, ext_tau])
-        bk_z = np.vstack([backup_z, ext_z[1:]])
+            ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta)
+        kind, target, cells, recovering = ctx.kind, ctx.target, ctx.cells, ctx.recovering
+        bk_tau, bk_z = ctx.ext_tau, ctx.ext_z
         # 2. solve the horizon problem
         prob = prob_nav if kind == "navigate" else prob_term
         A, b, nc = cells_data(cells)
-        p1 = prob.pack(ProblemData(z, target, A, b, nc, 1.0))
+        x_last = np.asarray(hist_tau[-1], float) / V.tau_max if hist_tau else np.zeros(V.m)
+        extra = dict(x_prev=x_last, f_mask=ctx.mask, f_rhs=ctx.f_rhs, anchor=ctx.anchor, v_ref=ctx.v_ref,
+                     kappa=ctx.kappa)
+        p1 = prob.pack(ProblemData(z, target, A, b, nc, 1.0, **extra))
         x_bk = prob.to_x(bk_tau)
         f_scale = max(1.0, prob.objective(x_bk, p1))
-        pvec = prob.pack(ProblemData(z, target, A, b, nc, f_scale))
+        pvec = prob.pack(ProblemData(z, target, A, b, nc, f_scale, **extra))
         warm = [x_bk]
         if prev_x is not None:
             shifted = np.concatenate([prev_x[ne * V.m:], np.zeros(ne * V.m)])
@@ -253,18 +226,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
         if x_star is not None and not reason:
             taus = prob.taus(x_star)
             zs = V.rollout(z, taus)
-            reason = checker.check(z, taus, zs)
-            if not reason:
-                if kind == "navigate":
-                    if not visible(target_xy, zs[-1]):
-                        reason = "end does not see waypoint"
-                    elif not recovering and progress_measure(zs[-1], target_xy, kappa) > progress_measure(bk_z[-1], target_xy, kappa) + 1e-9:
-                        reason = "no progress"
-                else:
-                    if not visible(goal, zs[-1]):
-                        reason = "end does not see goal"
-                    elif terminal_measure(zs[-1], goal, kappa_t) > terminal_measure(bk_z[-1], goal, kappa_t) + 1e-9:
-                        reason = "no progress"
+            reason = acceptance_reason(ctx, checker, z, taus, zs, pcfg, beta, feas_tol)
         accepted = not reason
         if accepted:
             use_tau, use_z = taus, zs
@@ -287,9 +249,8 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
         backup_tau = use_tau[ne:].copy()
         backup_z = use_z[ne:].copy()
         t += V.Tc
-        if phase == "navigation" and i <= N - 2:
-            if np.hypot(*(z[:2] - wps[i])) <= radii[i] and visible(wps[i], backup_z[-1]):
-                i += 1
+        if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, backup_z[1:, :2], beta):
+            i += 1
         if progress is not None:
             progress(t, i + 1, solve_time)
     # trajectory rows: t_k, state, input held on [t_k, t_{k+1}) (last row input 0)
