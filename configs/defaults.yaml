@@ -8,6 +8,7 @@ geometry:
   corridor_margin_extra: 0.02  # m, corridors first grow by m_s + this
   waypoint_radius_max: 0.3     # m
   waypoint_radius_factor: 0.45 # r_j = min(max, factor * distance to nearest other waypoint)
+  prune_waypoints: true        # drop a waypoint whose neighbours see each other (bunched waypoints at rounded corners)
   max_grid_cells: 4000000      # refuse a box whose grid would exceed this many cells
 problem:
   Q: 1.0                       # position weight (Q = Q I2)

@@ -278,6 +278,34 @@ def select_waypoints(path: np.ndarray, union) -> np.ndarray:
     return np.array(out).reshape(-1, 2)
 
 
+def prune_waypoints(start, waypoints: np.ndarray, obstacles, need_m: float) -> np.ndarray:
+    """Skip bunched waypoints (revision 2): drop waypoint j (never the goal) when its
+    neighbours p_{j-1} and p_{j+1} (p_0 = start) see each other through the free space,
+    i.e. the segment between them keeps ``need_m`` from every (uninflated) obstacle:
+    need_m = c + m_s + corridor_margin_extra is exactly the clearance the segment's corridor
+    needs (SPEC §2.1, :func:`~neuroplan.geometry.grow_rectangle`). Repeated greedily
+    along the chain until no waypoint can go.
+
+    The visibility walk of :func:`select_waypoints` (against obstacles inflated by e, up to
+    0.5 m) puts 2-3 waypoints 0.3-0.4 m apart round an inflated corner; their discs (0.45 x
+    the spacing) shrink to 0.13-0.16 m and the vehicle stalls beside them. After the skip
+    the chain still satisfies SPEC §2 step 5 for the free space the planner uses (each
+    segment lies in its corridor), phi still decreases along it, and the goal stays last.
+    """
+    chain = [np.asarray(start, float)[:2]] + [np.asarray(w, float) for w in np.asarray(waypoints, float).reshape(-1, 2)]
+    polys = [shapely.Polygon(np.asarray(o, float)) for o in obstacles]
+    union = shapely.union_all(polys) if polys else None
+    j = 1
+    while j < len(chain) - 1:
+        seg = shapely.LineString([chain[j - 1], chain[j + 1]])
+        if union is None or float(shapely.distance(seg, union)) >= need_m:
+            del chain[j]
+            j = max(1, j - 1)  # the previous waypoint may now be skippable too
+        else:
+            j += 1
+    return np.array(chain[1:]).reshape(-1, 2)
+
+
 def waypoint_radii(waypoints: np.ndarray, r_max: float, factor: float) -> np.ndarray:
     """r_j = min(r_max, factor · distance to the nearest other waypoint) (SPEC §2 step 5)."""
     w = np.asarray(waypoints, float).reshape(-1, 2)
@@ -358,13 +386,15 @@ def _route_from_grid(terrain: Terrain, grid: NavigationGrid, inflated: list, sta
     path, phis = path[keep], phis[keep]
     path_length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     waypoints = select_waypoints(path, grid.union)
+    beta = float(geom_cfg["beta"])
+    m_s = smoothing_margin(beta)
+    margin = m_s + float(geom_cfg["corridor_margin_extra"])
+    if geom_cfg.get("prune_waypoints", False):
+        waypoints = prune_waypoints(s, waypoints, terrain.obstacles, clearance + margin)
     # φ of each waypoint: its value on the path (waypoints are path points)
     pos = {tuple(p): i for i, p in enumerate(path)}
     wphi = np.array([phis[pos[tuple(w)]] for w in waypoints])
     radii = waypoint_radii(waypoints, geom_cfg["waypoint_radius_max"], geom_cfg["waypoint_radius_factor"])
-    beta = float(geom_cfg["beta"])
-    m_s = smoothing_margin(beta)
-    margin = m_s + float(geom_cfg["corridor_margin_extra"])
     cells = corridors(s, waypoints, terrain.obstacles, terrain.box, clearance, margin,
                       free_space=terrain.free_space, source=terrain.source)
     for a in (path, waypoints, radii, phis, wphi, start):

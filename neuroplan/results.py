@@ -481,6 +481,13 @@ def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
     * ``max_input_ratio``: max |tau_j| / tau_max_j over executed rows (all but the last);
     * ``max_velocity_ratio``: max of :func:`velocity_ratios` over all rows;
     * ``fallbacks``: steps with ``accepted`` false in phases navigation/terminal;
+      ``fallback_rate`` = fallbacks / steps of those phases (0 without steps) and
+      ``rejections``: {reason: count} of those steps (steps.csv ``reason``; "unknown" when
+      a steps.csv has no reason column) (SPEC §6, revision 2);
+    * ``input_tv_per_s``: total variation of the normalised executed inputs,
+      sum over inputs and executed rows of |tau_{k+1} - tau_k| / tau_max, divided by the
+      duration t_final (rows k, k+1 both executed: the last row's placeholder input 0 is not
+      an input; NaN for a run of zero duration);
     * ``n_steps``, ``solve_time_{median,p95,max}_s`` (NaN if no steps), ``wall_time_s``;
     * run keys ``planner, terrain, vehicle, start, seed``; and the final errors
       ``final_position_error_m``, ``final_heading_error_rad``, ``t_final_s``.
@@ -501,11 +508,21 @@ def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
         phase = st["phase"].astype(str).to_numpy()
         accepted = _bool_series(st["accepted"])
         in_phase = np.isin(phase, [PHASE_NAVIGATION, PHASE_TERMINAL])
-        fallbacks = int(np.sum(in_phase & ~accepted))
+        rejected = in_phase & ~accepted
+        fallbacks = int(np.sum(rejected))
+        n_phase = int(np.sum(in_phase))
+        if "reason" in st.columns:
+            reasons = st["reason"].fillna("").astype(str).to_numpy()[rejected]
+        else:
+            reasons = np.array(["unknown"] * fallbacks)
+        reasons = np.where(reasons == "", "unknown", reasons)
+        rejections = {str(k): int(v) for k, v in zip(*np.unique(reasons, return_counts=True), strict=True)}
         stime = pd.to_numeric(st["solve_time_s"], errors="coerce").to_numpy(float)
         stime = stime[np.isfinite(stime)]
     else:
-        fallbacks, stime = 0, np.array([])
+        fallbacks, n_phase, rejections, stime = 0, 0, {}, np.array([])
+    dtau = np.abs(np.diff(tau[:-1], axis=0)) / tau_max if len(tau) > 2 else np.zeros((0, len(tau_max)))
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     run = config["run"]
     return {
         "success": bool(ok[-1]),
@@ -515,6 +532,9 @@ def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
         "max_input_ratio": _max_or(input_ratios(tau[:-1], tau_max)),
         "max_velocity_ratio": _max_or(velocity_ratios(z[:, 3:], nu_min, nu_max)),
         "fallbacks": fallbacks,
+        "fallback_rate": fallbacks / n_phase if n_phase else 0.0,
+        "rejections": rejections,
+        "input_tv_per_s": float(dtau.sum() / duration) if duration > 0 else float("nan"),
         "n_steps": int(len(st)),
         "solve_time_median_s": float(np.median(stime)) if stime.size else float("nan"),
         "solve_time_p95_s": float(np.percentile(stime, 95)) if stime.size else float("nan"),
@@ -559,7 +579,11 @@ def rebuild_metrics_csv(experiment_dir: str | os.PathLike) -> Path:
         run = cfg.get("run", {}) if isinstance(cfg, dict) else {}
         row = {"run_id": rd.name, "experiment": cfg.get("experiment", experiment_dir.name)}
         row.update({k: run.get(k) for k in RUN_KEY_COLUMNS[2:]})
-        row.update({k: v for k, v in metrics.items() if k not in row})
+        for k, v in metrics.items():
+            if isinstance(v, dict):  # rejections {reason: n} -> one column per reason
+                row.update({f"{k}.{sub}": n for sub, n in v.items()})
+            elif k not in row:
+                row[k] = v
         rows.append(row)
     df = pd.DataFrame(rows, columns=None if rows else list(RUN_KEY_COLUMNS))
     out = experiment_dir / METRICS_CSV

@@ -206,7 +206,8 @@ def print_summary(out: Path, cases: list[dict]) -> None:
     if "run_id" in df.columns:
         df = df[df["run_id"].isin(ids)]
     cols = [c for c in ("terrain", "vehicle", "planner", "start", "seed", "success", "arrival_time_s",
-                        "max_input_ratio", "max_velocity_ratio", "fallbacks", "solve_time_median_s") if c in df.columns]
+                        "max_input_ratio", "max_velocity_ratio", "fallbacks", "fallback_rate", "input_tv_per_s",
+                        "solve_time_median_s") if c in df.columns]
     from rich.console import Console
     from rich.table import Table
 
