@@ -61,6 +61,7 @@ procedure:
 dsp:
   n: 9                         # n x n command grid
   accel_factor: 1.0            # nominal accelerations = factor x bound-derived accelerations
+  rotate_within: 0.03          # m; in the terminal phase within this of p_d only turns in place are sampled
 ipopt:
   multistart: 0                # S extra random starts
   max_iter: 300

@@ -151,6 +151,19 @@ def terminal_context(V, route, backup_tau, backup_z, pcfg: dict, prc: dict, beta
                        bk_tau, bk_z)
 
 
+def problem_vectors(prob, z: np.ndarray, ctx: StepContext, x_last: np.ndarray):
+    """(pvec with f_scale 1, pvec scaled so that the extended backup has |J| <= 1, x of the
+    extended backup) of the step's problem (the CasADi parameters, SPEC §3)."""
+    from .problems import ProblemData
+    cells = ctx.cells
+    A, b, nc = [c.A for c in cells], [c.b for c in cells], len(cells)
+    extra = dict(x_prev=x_last, f_mask=ctx.mask, f_rhs=ctx.f_rhs, anchor=ctx.anchor, v_ref=ctx.v_ref, kappa=ctx.kappa)
+    p1 = prob.pack(ProblemData(z, ctx.target, A, b, nc, 1.0, **extra))
+    x_bk = prob.to_x(ctx.ext_tau)
+    f_scale = max(1.0, prob.objective(x_bk, p1))
+    return p1, prob.pack(ProblemData(z, ctx.target, A, b, nc, f_scale, **extra)), x_bk
+
+
 def acceptance_reason(ctx: StepContext, checker, z0: np.ndarray, taus: np.ndarray, zs: np.ndarray,
                       pcfg: dict, beta: float, tol: float) -> str:
     """Procedure 1's acceptance test of a plan (taus, zs): '' if accepted, else the reason.
@@ -205,4 +218,4 @@ def terminal_ready(route, i: int, p_now, end_xy, beta: float) -> bool:
 
 
 __all__ = ["anchor_mask", "G_f", "progress_value", "StepContext", "extend_backup", "navigation_context",
-           "terminal_context", "acceptance_reason", "backup_fits", "switch_ready", "terminal_ready", "G_TOL_M"]
+           "terminal_context", "problem_vectors", "acceptance_reason", "backup_fits", "switch_ready", "terminal_ready", "G_TOL_M"]

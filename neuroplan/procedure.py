@@ -34,13 +34,14 @@ import shapely
 from .acceptance import (
     acceptance_reason,
     navigation_context,
+    problem_vectors,
     switch_ready,
     terminal_context,
     terminal_ready,
 )
 from .config import Terrain, terrain_from_resolved, vehicle_from_resolved
 from .gridpath import Route, plan_route
-from .problems import HorizonProblem, ProblemData
+from .problems import HorizonProblem
 from .solvers.cno import SolveResult
 from .vehicles import Vehicle, make_vehicle
 from .vehicles.base import wrap_angle
@@ -130,8 +131,14 @@ def cells_data(cells) -> tuple[list[np.ndarray], list[np.ndarray], int]:
     return [c.A for c in cells], [c.b for c in cells], len(cells)
 
 
-def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None) -> RunOutput:
+def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None,
+                  step_hook=None) -> RunOutput:
     """Procedure 1 for one resolved run config.
+
+    ``step_hook(info)``, if given, receives per step a dict with the state ``z``, waypoint
+    index ``i`` (0-based), ``phase``, the unextended backup ``backup_tau``/``backup_z``,
+    the input executed last ``x_last``, ``pvec``, the step context ``ctx``, the plan ``x_star``
+    and the verdict (``accepted``, ``reason``): what tests replay.
 
     ``solver_factory(problem) -> solver`` with ``solver.solve(pvec, warm, rng, budget_s,
     record) -> SolveResult`` (see solvers/cno.py). ``progress(t, waypoint, solve_time_s)``
@@ -187,18 +194,12 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             # place to the goal heading (a nonholonomic vehicle cannot remove a lateral
             # offset without leaving the goal heading first)
             ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta)
-        kind, target, cells, recovering = ctx.kind, ctx.target, ctx.cells, ctx.recovering
+        kind, recovering = ctx.kind, ctx.recovering
         bk_tau, bk_z = ctx.ext_tau, ctx.ext_z
         # 2. solve the horizon problem
         prob = prob_nav if kind == "navigate" else prob_term
-        A, b, nc = cells_data(cells)
         x_last = np.asarray(hist_tau[-1], float) / V.tau_max if hist_tau else np.zeros(V.m)
-        extra = dict(x_prev=x_last, f_mask=ctx.mask, f_rhs=ctx.f_rhs, anchor=ctx.anchor, v_ref=ctx.v_ref,
-                     kappa=ctx.kappa)
-        p1 = prob.pack(ProblemData(z, target, A, b, nc, 1.0, **extra))
-        x_bk = prob.to_x(bk_tau)
-        f_scale = max(1.0, prob.objective(x_bk, p1))
-        pvec = prob.pack(ProblemData(z, target, A, b, nc, f_scale, **extra))
+        p1, pvec, x_bk = problem_vectors(prob, z, ctx, x_last)
         warm = [x_bk]
         if prev_x is not None:
             shifted = np.concatenate([prev_x[ne * V.m:], np.zeros(ne * V.m)])
@@ -228,6 +229,9 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             zs = V.rollout(z, taus)
             reason = acceptance_reason(ctx, checker, z, taus, zs, pcfg, beta, feas_tol)
         accepted = not reason
+        if step_hook is not None:
+            step_hook(dict(z=z.copy(), i=i, phase=phase, backup_tau=backup_tau.copy(), backup_z=backup_z.copy(),
+                           x_last=x_last, pvec=pvec, ctx=ctx, x_star=x_star, accepted=accepted, reason=reason))
         if accepted:
             use_tau, use_z = taus, zs
             prev_x = x_star

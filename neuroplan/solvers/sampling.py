@@ -75,8 +75,9 @@ import numpy as np
 import pandas as pd
 import shapely
 
+from ..acceptance import switch_ready, terminal_ready
 from ..config import terrain_from_resolved, vehicle_from_resolved
-from ..geometry import GEOM_TOL, cells_for_waypoint, segment_visible
+from ..geometry import GEOM_TOL, cells_for_waypoint
 from ..gridpath import plan_route
 from ..procedure import RunOutput, StepRecord, success
 from ..vehicles import Vehicle, make_vehicle
@@ -148,6 +149,13 @@ class CommandModel:
         lo, hi = self.window(c0, h)
         a, b = np.meshgrid(np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n), indexing="ij")
         return np.column_stack([a.ravel(), b.ravel()])
+
+    def hold_then_brake(self, cmds: np.ndarray, n_hold: int, h: float, K: int) -> np.ndarray:
+        """Command samples (N, K+1, 2): each command held for ``n_hold`` sub-steps, then braked
+        to rest at the nominal accelerations (the terminal rollouts end at rest, like (4e))."""
+        k = np.maximum(np.arange(K + 1) - n_hold, 0)[None, :, None]
+        mag = np.maximum(np.abs(cmds)[:, None, :] - k * self.acc[None, None, :] * h, 0.0)
+        return np.sign(cmds)[:, None, :] * mag
 
     def brake(self, c0: np.ndarray, h: float, K: int) -> np.ndarray:
         """Command samples (K+1, 2) braking to rest at the nominal accelerations."""
@@ -318,16 +326,10 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     cm = CommandModel(V, float(dcfg["accel_factor"]))
     free = FreeSpace(terrain, V.footprint)
     K, ne, h = V.K, V.n_exec, V.h
-    wps, radii, goal = route.waypoints, route.radii, route.goal
+    wps, goal = route.waypoints, route.goal
     N = len(wps)
-    union = route.union
-
-    def sees(p, w, cells) -> bool:
-        """p sees w: the segment misses the inflated obstacles, or one convex cell holds both."""
-        p, w = np.asarray(p, float)[:2], np.asarray(w, float)[:2]
-        if segment_visible(p, w, union):
-            return True
-        return any(bool(np.all(FreeSpace.in_cells(np.stack([p, w]), [c]))) for c in cells)
+    beta = float(gcfg["beta"])
+    rotate_within = float(dcfg["rotate_within"])
 
     z = V.rest_state(*route.start)
     t, i = 0.0, 0
@@ -338,8 +340,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     n_stop = 0
     eps_t = 1e-9
     while t < V.Tp - eps_t:
-        if (phase == "navigation" and i == N - 1 and np.hypot(*(z[:2] - goal[:2])) <= radii[-1]
-                and sees(z, goal, cells_for_waypoint(route.cells, N - 1))):
+        if phase == "navigation" and terminal_ready(route, i, z, z[:2], beta):
             phase = "terminal"
         if phase == "terminal":
             ok_now = success(z, goal, V, prc)
@@ -355,7 +356,17 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         nu0 = z[3:]
         c0 = cm.command_of(nu0)
         cmds = cm.grid(c0, h, n)
-        csamp = np.repeat(cmds[:, None, :], K + 1, axis=1)
+        if kind == "terminal":
+            # Procedure 1's terminal logic: plans end at rest (command for Tc, then brake), and
+            # once in position the vehicle turns in place to the goal heading (nav2 DWB's
+            # rotate-to-goal): only pure rotations are sampled then
+            if np.hypot(*(z[:2] - goal[:2])) <= rotate_within:
+                lo, hi = cm.window(c0, h)
+                first = 0.0 if lo[0] <= 0.0 <= hi[0] else float(np.clip(0.0, lo[0], hi[0]))
+                cmds = np.column_stack([np.full(n * n, first), np.linspace(lo[1], hi[1], n * n)])
+            csamp = cm.hold_then_brake(cmds, ne, h, K)
+        else:
+            csamp = np.repeat(cmds[:, None, :], K + 1, axis=1)
         nu = cm.profile(nu0, csamp, h, S)
         pts, psi = kinematic_rollout(cm, z, nu, h, S)
         taus = cm.inputs(nu, h, S)
@@ -382,10 +393,8 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         hist_z.extend(zs[1:])
         z = zs[-1].copy()
         t += V.Tc
-        if phase == "navigation" and i <= N - 2:
-            if (np.hypot(*(z[:2] - wps[i])) <= radii[i] and sees(z, wps[i], cells)
-                    and bool(free.in_cells(z[None, :2], cells_for_waypoint(route.cells, i + 1))[0])):
-                i += 1
+        if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, z[None, :2], beta):
+            i += 1  # Procedure 1's rule, the present position in place of the backup (DSP keeps none)
         if progress is not None:
             progress(t, i + 1, solve_time)
     Z = np.array(hist_z)
