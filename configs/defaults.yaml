@@ -21,7 +21,15 @@ problem:
   obstacle_scale: 0.1          # m; G is divided by this (constraints of unit size)
   jit: true                    # compile the problem functions to C (gcc), cached in ~/.cache/neuroplan
   bound_margin: 0.002          # velocity bounds (4c) backed off by this fraction of their scale
-  S: 0.0                       # input-rate weight: J gains h sum ||x_k - x_{k-1}||^2 S (SPEC §3 rev. 2); chosen by measurement below
+  # input-rate weight s (S = s I): J gains h sum_k ||x_k - x_{k-1}||^2_S, x_{-1} the input executed last
+  # (SPEC §3 rev. 2). Measured with the IPOPT planner (terrain a, start 0; arrival s / input TV per s):
+  # UWV s = 0: 29.6 / 3.15, s = 1: 29.4 / 1.02, s = 5: 30.0 / 0.61; ASV s = 0: 37.5 / 1.16,
+  # s = 1: 40.8 / 0.54, s = 5: 44.4 / 0.38 (today's code: UWV 34.2 / 2.90, ASV 47.7 / 1.07).
+  # 5 is the smallest tried that halves today's TV on both vehicles.
+  S: 5.0
+  # back-off of unactuated velocities (ASV sway), fraction of their scale: sway peaks between the
+  # nodes by up to |v''| h^2 / 8 ~ 0.2 m/s^3 (0.3 s)^2 / 8 = 0.0023 m/s = 1.1 % of 0.2 m/s
+  bound_margin_unactuated: 0.012
 neuro:
   rho: 100.0                   # augmented-Lagrangian penalty (on scaled constraints)
   eps: 1.0                     # time constant epsilon of model (3), neuronal seconds

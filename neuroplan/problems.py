@@ -159,6 +159,9 @@ class HorizonProblem:
         res = []  # Gauss-Newton residuals
         g_vel, g_obs = [], []
         zs = [ca.vertcat(*z)]
+        # unactuated velocities (ASV sway) peak between the nodes: their own back-off
+        bmu = float(c.get("bound_margin_unactuated", bm))
+        margin_j = [bm if j in V.tracked else bmu for j in range(nv)]
         for k in range(K):
             tau = [x[k * m + j] * tau_max[j] for j in range(m)]
             z = V.rk4_step_sym(ca.vertcat(*z), ca.vertcat(*tau), h, ca)
@@ -179,8 +182,8 @@ class HorizonProblem:
                 # (4c) with a back-off of bound_margin (relative to s_j) so that a candidate
                 # accepted at the CNO feasibility tolerance still keeps the true bounds
                 # (a zero bound, such as the ASV's u >= 0, is not backed off: rest stays feasible)
-                bu = bm if V.nu_max[j] != 0 else 0.0
-                bl = bm if V.nu_min[j] != 0 else 0.0
+                bu = margin_j[j] if V.nu_max[j] != 0 else 0.0
+                bl = margin_j[j] if V.nu_min[j] != 0 else 0.0
                 g_vel += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
             g_obs.append(self._G(px, py, A, bb, n_c) / c["obstacle_scale"])
         pxK, pyK, psiK = z[0], z[1], z[2]

@@ -9,12 +9,15 @@ Per step, from the executed state z(t) and the backup (tau^, z^) on [t, t+dT], d
    at rest;
 2. solve problem (4) (navigation) or (5) (terminal) with warm starts {extended backup,
    shifted previous solution};
-3. accept the plan iff it passes the dense feasibility check, its end sees the waypoint,
-   and either the backup was recovering or V_i(plan end) <= V_i(extended backup end);
+3. accept the plan iff it passes the dense feasibility check and (4f)/(4g) at its end (the
+   end in a cell containing the anchor, the smooth progress V_s no worse than the extended
+   backup's; see neuroplan/acceptance.py): since revision 2 these are constraints of the
+   problem itself, so a feasible plan is accepted and a rejection means the solver failed;
    otherwise execute the extended backup (fallback);
 4. execute Tc; the executed part of the chosen trajectory becomes history and its rest
-   becomes the new backup; switch to the next waypoint when p(t) is in its disc and the
-   backup's end sees it.
+   becomes the new backup; switch to the next waypoint when p(t) or the backup's end is in
+   its disc and the backup is a feasible point of the next waypoint's (4d)/(4f)
+   (acceptance.switch_ready).
 
 The dense check here is the planner's own acceptance test (fine RK4 at ``dense_samples``
 points per sub-step, footprint distance to the uninflated obstacles and box, every

@@ -46,8 +46,14 @@ def main() -> None:
                            ("backup_z", s["backup_z"]), ("x_last", s["x_last"])):
                 rec[key].append(v)
         print(f"{terrain}-{vehicle}-s{start}: {len(steps)} steps, kept {sum(1 for t in rec['terrain'])} in all", flush=True)
-    out = {k: np.array(v) if k in ("terrain", "vehicle", "phase", "start", "i") else np.array(v, dtype=object)
-           for k, v in rec.items()}
+    out = {}
+    for k, v in rec.items():
+        if k in ("terrain", "vehicle", "phase", "start", "i"):
+            out[k] = np.array(v)
+        else:  # arrays of per-vehicle shapes
+            out[k] = np.empty(len(v), dtype=object)
+            for j, a in enumerate(v):
+                out[k][j] = np.asarray(a, float)
     np.savez_compressed(Path(__file__).with_name("accept_steps.npz"), **out)
 
 
