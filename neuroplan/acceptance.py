@@ -114,8 +114,14 @@ def extend_backup(V, backup_tau: np.ndarray, backup_z: np.ndarray, aux_to, goal_
     return np.vstack([backup_tau, ext_tau]), np.vstack([backup_z, ext_z[1:]])
 
 
-def navigation_context(V, route, i: int, backup_tau, backup_z, pcfg: dict, prc: dict, beta: float) -> StepContext:
-    """Extended backup, anchor, (4f) cells and right-hand sides for problem (4) toward waypoint i."""
+def navigation_context(V, route, i: int, backup_tau, backup_z, pcfg: dict, prc: dict, beta: float,
+                       tol_m: float = 0.0) -> StepContext:
+    """Extended backup, anchor, (4f) cells and right-hand sides for problem (4) toward waypoint i.
+
+    ``tol_m`` (m): an extended backup whose end is outside the anchor's cells by at most this
+    (the feasibility tolerance of the plan it comes from) is not recovering; f_rhs is then its
+    own value, so it stays exactly feasible.
+    """
     cells = cells_for_waypoint(route.cells, i)
     wp = np.asarray(route.waypoints[i], float)
     kappa, eps = float(prc["kappa"]), float(pcfg["eps_h"])
@@ -125,7 +131,7 @@ def navigation_context(V, route, i: int, backup_tau, backup_z, pcfg: dict, prc: 
     mask = anchor_mask(cells, anchor, beta)
     bk_tau, bk_z = extend_backup(V, backup_tau, backup_z, anchor, None)
     gf = float(G_f(bk_z[-1, :2], cells, mask, beta))
-    if gf > G_TOL_M:
+    if gf > G_TOL_M + tol_m:
         recovering = True
         anchor = np.asarray(route.waypoints[i - 1] if i > 0 else route.start[:2], float)
         mask = anchor_mask(cells, anchor, beta)
@@ -184,27 +190,28 @@ def acceptance_reason(ctx: StepContext, checker, z0: np.ndarray, taus: np.ndarra
     return ""
 
 
-def backup_fits(route, j: int, nodes_xy: np.ndarray, beta: float) -> bool:
+def backup_fits(route, j: int, nodes_xy: np.ndarray, beta: float, tol_m: float = 0.0) -> bool:
     """The backup (node positions after the present, (k, 2)) is feasible for waypoint j's
-    (4d) and its end for (4f): the cells of segments j-1..j+1 hold every node, and a cell that
-    contains p_j holds the end."""
+    (4d) and its end for (4f), to ``tol_m`` metres (the feasibility tolerance of the plan it
+    comes from): the cells of segments j-1..j+1 hold every node, and a cell that contains
+    p_j holds the end."""
     cells = cells_for_waypoint(route.cells, j)
-    if nodes_xy.shape[0] and np.max(G_numpy(nodes_xy, cells, beta)) > G_TOL_M:
+    if nodes_xy.shape[0] and np.max(G_numpy(nodes_xy, cells, beta)) > G_TOL_M + tol_m:
         return False
     mask = anchor_mask(cells, route.waypoints[j], beta)
     end = nodes_xy[-1] if nodes_xy.shape[0] else None
-    return end is not None and float(G_f(end, cells, mask, beta)) <= G_TOL_M
+    return end is not None and float(G_f(end, cells, mask, beta)) <= G_TOL_M + tol_m
 
 
-def switch_ready(route, i: int, p_now, nodes_xy: np.ndarray, beta: float) -> bool:
+def switch_ready(route, i: int, p_now, nodes_xy: np.ndarray, beta: float, tol_m: float = 0.0) -> bool:
     """Move on from waypoint i (0-based, i <= N - 2) to i + 1 (see the module docstring)."""
     wp, r = np.asarray(route.waypoints[i], float), float(route.radii[i])
     near = min(float(np.hypot(*(np.asarray(p_now, float)[:2] - wp))),
                float(np.hypot(*(nodes_xy[-1] - wp))) if nodes_xy.shape[0] else np.inf) <= r
-    return near and backup_fits(route, i + 1, nodes_xy, beta)
+    return near and backup_fits(route, i + 1, nodes_xy, beta, tol_m)
 
 
-def terminal_ready(route, i: int, p_now, end_xy, beta: float) -> bool:
+def terminal_ready(route, i: int, p_now, end_xy, beta: float, tol_m: float = 0.0) -> bool:
     """Enter the terminal phase: at the last waypoint (the goal), p(t) in its disc, and the
     backup's end in a cell that contains the goal."""
     N = route.n_waypoints
@@ -214,7 +221,7 @@ def terminal_ready(route, i: int, p_now, end_xy, beta: float) -> bool:
     if float(np.hypot(*(np.asarray(p_now, float)[:2] - goal))) > float(route.radii[-1]):
         return False
     cells = cells_for_waypoint(route.cells, N - 1)
-    return float(G_f(np.asarray(end_xy, float)[:2], cells, anchor_mask(cells, goal, beta), beta)) <= G_TOL_M
+    return float(G_f(np.asarray(end_xy, float)[:2], cells, anchor_mask(cells, goal, beta), beta)) <= G_TOL_M + tol_m
 
 
 __all__ = ["anchor_mask", "G_f", "progress_value", "StepContext", "extend_backup", "navigation_context",

@@ -161,6 +161,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=2.0 * float(resolved["cno"]["feas_tol"]))
     beta = float(gcfg["beta"])
     feas_tol = float(resolved["cno"]["feas_tol"])
+    tol_m = feas_tol * float(pcfg["obstacle_scale"])  # (4d)/(4f) tolerance in metres
     K, ne = V.K, V.n_exec
     nb = K - ne  # backup length on [t, t + dT]
     N = route.n_waypoints
@@ -182,12 +183,12 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     eps_t = 1e-9
     while t < V.Tp - eps_t:
         if phase == "navigation":
-            if terminal_ready(route, i, z, backup_z[-1], beta):
+            if terminal_ready(route, i, z, backup_z[-1], beta, tol_m):
                 phase = "terminal"
                 continue
             # 1. extend the backup by the auxiliary control (a feasible point of (4a)-(4g)), the
             # anchor of (4f)/(4g) (waypoint i, or waypoint i-1 while recovering)
-            ctx = navigation_context(V, route, i, backup_tau, backup_z, pcfg, prc, beta)
+            ctx = navigation_context(V, route, i, backup_tau, backup_z, pcfg, prc, beta, tol_m)
         else:
             ok_now = success(z, goal, V, prc)
             if ok_now and success_prev:
@@ -256,7 +257,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
         backup_tau = use_tau[ne:].copy()
         backup_z = use_z[ne:].copy()
         t += V.Tc
-        if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, backup_z[1:, :2], beta):
+        if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, backup_z[1:, :2], beta, tol_m):
             i += 1
         if progress is not None:
             progress(t, i + 1, solve_time)
