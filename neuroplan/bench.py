@@ -198,8 +198,8 @@ class _Problems:
 
 def _n_facets(nx: int, pvec: np.ndarray, max_cells: int = 3) -> int:
     """max_facets of the HorizonProblem a parameter vector was packed for (see HorizonProblem.n_param)."""
-    # revision 2 appends m + max_cells + 5 parameters ((4f), (4g), input rate; m = 2 for both vehicles)
-    return (pvec.size - nx - 3 - 2 - (2 + max_cells + 5)) // (max_cells * 3)
+    # revision 2 appends m + max_cells + 7 parameters ((4f), (4g), input rate; m = 2 for both vehicles)
+    return (pvec.size - nx - 3 - 2 - (2 + max_cells + 7)) // (max_cells * 3)
 
 
 def primary_start(warm: np.ndarray) -> np.ndarray:

@@ -64,9 +64,9 @@ class ProblemData:
     # revision 2 (SPEC §3 "Acceptance inside the problem"); the defaults switch (4f)/(4g) off
     x_prev: np.ndarray | None = None  # (m,) normalised input executed last (input-rate term); None = 0
     f_mask: np.ndarray | None = None  # (n_cells,) 1 for the cells of (4f) (those containing the anchor)
-    f_rhs: float = _PAD  # (4f): G_f(p_K) <= f_rhs (m); _PAD switches (4f) off
+    f_rhs: float | None = None  # (4f): G_f(p_K) <= f_rhs (m); None switches (4f) off (g = -1)
     anchor: np.ndarray | None = None  # (2,) point of (4f)/(4g): the waypoint (or p_{i-1} while recovering)
-    v_ref: float = _PAD  # (4g): V_s(z_K) <= v_ref (m), the extended backup's value; _PAD switches it off
+    v_ref: float | None = None  # (4g): V_s(z_K) <= v_ref (m), the extended backup's value; None: off
     kappa: float = 0.0  # heading weight of V_s (procedure.kappa, or procedure.kappa_terminal for (5))
 
 
@@ -90,9 +90,10 @@ class HorizonProblem:
         self._build()
 
     # ------------------------------------------------------------------ parameters
-    #: parameters of revision 2 after the cells: x_prev (m), f_mask (C), f_rhs, anchor (2), v_ref, kappa
+    #: parameters of revision 2 after the cells: x_prev (m), f_mask (C), f_rhs, anchor (2), v_ref, kappa,
+    #: and the on/off flags of (4f), (4g)
     def n_param_extra(self) -> int:
-        return self.m + self.max_cells + 5
+        return self.m + self.max_cells + 7
 
     @property
     def n_param(self) -> int:
@@ -124,7 +125,9 @@ class HorizonProblem:
         anc = np.asarray(data.target, float)[:2] if data.anchor is None else np.asarray(data.anchor, float).reshape(2)
         return np.concatenate([np.asarray(data.z0, float), np.asarray(data.target, float), A.ravel(), b.ravel(),
                                [float(nc), float(data.f_scale)], xp, fm,
-                               [float(data.f_rhs)], anc, [float(data.v_ref), float(data.kappa)]])
+                               [0.0 if data.f_rhs is None else float(data.f_rhs)], anc,
+                               [0.0 if data.v_ref is None else float(data.v_ref), float(data.kappa),
+                                float(data.f_rhs is not None), float(data.v_ref is not None)]])
 
     # ------------------------------------------------------------------ symbolic
     def _build(self) -> None:
@@ -147,6 +150,7 @@ class HorizonProblem:
         f_mask = p[o:o + C]
         o += C
         f_rhs, anchor, v_ref, kappa_v = p[o], p[o + 1:o + 3], p[o + 3], p[o + 4]
+        on_f, on_v = p[o + 5], p[o + 6]
 
         tau_max = V.tau_max
         s = V.nu_scale
@@ -203,9 +207,10 @@ class HorizonProblem:
         h_eq = [z[3 + j] / s[j] for j in V.rest_equal]
         # (4f) the plan's end sees the anchor: p_K in a cell that contains it (smooth like (4d),
         # over the cells of f_mask), relative to f_rhs (0, or the extended backup's own value)
-        g_f = (self._G(pxK, pyK, A, bb, ca.sum1(f_mask), mask=f_mask) - f_rhs) / c["obstacle_scale"]
+        # (switched off by a 0 flag: the constant -1)
+        g_f = on_f * (self._G(pxK, pyK, A, bb, ca.sum1(f_mask), mask=f_mask) - f_rhs) / c["obstacle_scale"] - (1 - on_f)
         # (4g) progress: smooth V at the plan's end no worse than the extended backup's
-        g_v = (self._V(pxK, pyK, psiK, anchor, tgt, kappa_v, c["eps_h"]) - v_ref) / c["obstacle_scale"]
+        g_v = on_v * (self._V(pxK, pyK, psiK, anchor, tgt, kappa_v, c["eps_h"]) - v_ref) / c["obstacle_scale"] - (1 - on_v)
 
         r = ca.vertcat(*res)
         f_raw = ca.sumsqr(r) + f_rest

@@ -86,7 +86,7 @@ def _context(c, V, route, rec, i):
     bt, bz = np.asarray(rec["backup_tau"], float), np.asarray(rec["backup_z"], float)
     if str(rec["phase"]) == "terminal":
         return terminal_context(V, route, bt, bz, pc, prc, beta)
-    return navigation_context(V, route, i, bt, bz, pc, prc, beta)
+    return navigation_context(V, route, i, bt, bz, pc, prc, beta, float(c["cno"]["feas_tol"]) * float(pc["obstacle_scale"]))
 
 
 def _replay(rec, i):
