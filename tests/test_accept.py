@@ -219,3 +219,23 @@ def test_metrics_fallback_rate_rejections_and_input_tv():
     # |0.05-0.1|/0.1 + |0.05+0.1|/0.1 ; 0 ; |0.1+0.05|/0.1 + |-0.1-0|/0.1 over 0.4 s
     assert m["input_tv_per_s"] == pytest.approx((0.5 + 1.5 + 1.5 + 1.0) / 0.4)
     assert math.isfinite(m["input_tv_per_s"])
+
+
+def test_pruned_routes_keep_their_chain_in_the_corridors():
+    """With the default pruning every waypoint segment lies in its corridor and phi decreases."""
+    import shapely
+    n_pruned = 0
+    for (terrain, vehicle, start), c in _cases().items():
+        if c["run"]["planner"] != "ipopt":
+            continue
+        _, V, route, _ = _setup(terrain, vehicle, start)
+        g0 = dict(c["geometry"], prune_waypoints=False)
+        r0 = plan_route(terrain_from_resolved(c), V, g0, start)
+        n_pruned += len(r0.waypoints) - len(route.waypoints)
+        assert np.all(np.diff(route.waypoint_phi) < 0) and np.allclose(route.waypoints[-1], route.goal[:2])
+        chain = np.vstack([route.start[None, :2], route.waypoints])
+        obs = shapely.union_all([shapely.Polygon(o) for o in route.terrain.obstacles])
+        for j, (a, b) in enumerate(zip(chain[:-1], chain[1:], strict=True)):
+            assert np.all(route.cells[j].contains(np.stack([a, b]), route.corridor_margin))
+            assert shapely.distance(shapely.LineString([a, b]), obs) >= route.clearance + route.corridor_margin - 1e-9
+    assert n_pruned > 0

@@ -15,6 +15,7 @@ from neuroplan.geometry import G_numpy, cells_for_waypoint, segment_visible, vis
 from neuroplan.gridpath import SNAP_CELLS, plan_route, plan_routes, select_waypoints, waypoint_radii
 
 GEOM = load_defaults()["geometry"]
+GEOM = dict(GEOM, prune_waypoints=False)  # the visibility walk itself; pruning: tests/test_accept.py
 TERRAINS = "abcde"
 VEHICLES = ("uwv", "asv")
 CASES = [(t, v, s) for t in TERRAINS for v in VEHICLES for s in (0, 1)]

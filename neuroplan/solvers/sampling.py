@@ -227,11 +227,12 @@ def kinematic_rollout(cm: CommandModel, z0: np.ndarray, nu: np.ndarray, h: float
 
 # ============================================================================ cost
 def horizon_cost(V: Vehicle, pcfg: dict, kind: str, target: np.ndarray, pos: np.ndarray, psi: np.ndarray,
-                 nu: np.ndarray, x: np.ndarray) -> np.ndarray:
+                 nu: np.ndarray, x: np.ndarray, x_prev: np.ndarray | None = None) -> np.ndarray:
     """J of problem (4) (``kind='navigate'``) or (5) (``'terminal'``) for candidates.
 
     pos (N, K, 2), psi (N, K), nu (N, K, nv) are the samples after sub-steps 1..K; x (N, K, m)
-    the normalised inputs tau / tau_max; target (x, y[, psi_d]). The same sums as
+    the normalised inputs tau / tau_max; target (x, y[, psi_d]); x_prev (m,) the normalised
+    input executed last (input-rate term ``problem.S``; None = 0). The same sums as
     :class:`~neuroplan.problems.HorizonProblem` (unscaled).
     """
     h = V.h
@@ -239,6 +240,11 @@ def horizon_cost(V: Vehicle, pcfg: dict, kind: str, target: np.ndarray, pos: np.
     dp = pos - np.asarray(target[:2], float)
     run = Q * np.sum(dp**2, axis=-1) + R * np.sum((nu / V.nu_scale) ** 2, axis=-1) + P * np.sum(x**2, axis=-1)
     endp = Q * np.sum(dp[:, -1] ** 2, axis=-1)
+    S = float(pcfg.get("S", 0.0))
+    if S > 0:
+        xp = np.zeros(x.shape[-1]) if x_prev is None else np.asarray(x_prev, float)
+        xs = np.concatenate([np.broadcast_to(xp, (x.shape[0], 1, x.shape[-1])), x], axis=1)
+        run = run + S * np.sum(np.diff(xs, axis=1) ** 2, axis=-1)
     if kind == "terminal":
         qpsi = float(pcfg["q_psi"])
         head = qpsi * 2.0 * (1.0 - np.cos(psi - float(target[2])))
@@ -371,7 +377,8 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         pts, psi = kinematic_rollout(cm, z, nu, h, S)
         taus = cm.inputs(nu, h, S)
         x = taus / V.tau_max
-        J = horizon_cost(V, pcfg, kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
+        x_last = np.asarray(hist_tau[-1], float) / V.tau_max if hist_tau else None
+        J = horizon_cost(V, pcfg, kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x, x_last)
         ok = free.admissible(pts, cells) & np.isfinite(J)
         if ok.any():
             best = int(np.flatnonzero(ok)[np.argmin(J[ok])])
