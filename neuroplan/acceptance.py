@@ -25,9 +25,10 @@ Per receding-horizon step of problem (4) toward waypoint p_i (0-based ``i`` here
   the anchor becomes p_{i-1} (the start for i = 0), the auxiliary control heads there, and
   (4f)/(4g) refer to that anchor (what the recovery branch of §4.3 accepts: progress toward a
   point that sees p_i);
-* f_rhs = max(0, G_f(end of the extended backup)): 0 in every ordinary step, and the backup's
-  own value in the degenerate case where not even the recovery anchor's cells hold the
-  extended backup's end (so that the extended backup stays a feasible point in every case).
+* f_rhs = max(-delta, G_f(end of the extended backup)), delta = :func:`f_margin_m` (the
+  ASV's sway drift after "rest" plus the smoothing gap between (4d) and (4f)): the plan's
+  end is asked to lie delta inside the anchor's cells, or no worse than the extended
+  backup's end (so that the extended backup stays a feasible point in every case).
 
 Hence the rule of SPEC §3: the extended backup satisfies (4a)-(4g), and a plan that
 satisfies them to the feasibility tolerance passes :func:`acceptance_reason` (dense
@@ -52,6 +53,26 @@ from .geometry import Cell, G_numpy, cells_for_waypoint, smoothing_margin
 
 #: tolerance (m) of "G <= 0" in the switching and recovery decisions: rounding only
 G_TOL_M = 1e-12
+
+
+def rest_drift_m(V) -> float:
+    """Bound (m) on how far an unactuated velocity still moves the vehicle after a plan ends
+    "at rest": the ASV's sway |v_K| <= tol decays through damping alone while u, r stay 0
+    (the auxiliary control turns with u = 0 or drives with r = 0), m22 v' = -(d0 + d1|v|) v,
+    so the drift is at most m22 tol / d0 (0.0099 m for the defaults). 0 for the UWV."""
+    if getattr(V, "model", "") != "asv":
+        return 0.0
+    tol = max((t for j, t in V.terminal_tol), default=0.0)
+    return float(V.m22 * tol / V.d22[0])
+
+
+def f_margin_m(V, n_cells: int, mask: np.ndarray, beta: float) -> float:
+    """How far inside the anchor's cells (4f) asks the plan's end to be (m): the rest drift
+    plus ln(n_c / n_f)/beta (G of (4d) over n_c cells exceeds G_f over n_f of them by at
+    most that). Then the extended backup (the segment toward the anchor plus the drift,
+    G being 1-Lipschitz) satisfies (4d) at its new nodes and (4f) at its end."""
+    n_f = int(np.sum(mask > 0))
+    return rest_drift_m(V) + float(np.log(n_cells / n_f)) / beta
 
 
 def anchor_mask(cells: Sequence[Cell], anchor, beta: float) -> np.ndarray:
@@ -138,7 +159,8 @@ def navigation_context(V, route, i: int, backup_tau, backup_z, pcfg: dict, prc: 
         bk_tau, bk_z = extend_backup(V, backup_tau, backup_z, anchor, None)
         gf = float(G_f(bk_z[-1, :2], cells, mask, beta))
     v_ref = progress_value(bk_z[-1], "navigate", anchor, target, kappa, eps)
-    return StepContext("navigate", target, anchor, cells, mask, max(0.0, gf), v_ref, kappa, recovering, bk_tau, bk_z)
+    f_rhs = max(-f_margin_m(V, len(cells), mask, beta), gf)
+    return StepContext("navigate", target, anchor, cells, mask, f_rhs, v_ref, kappa, recovering, bk_tau, bk_z)
 
 
 def terminal_context(V, route, backup_tau, backup_z, pcfg: dict, prc: dict, beta: float) -> StepContext:
@@ -153,7 +175,8 @@ def terminal_context(V, route, backup_tau, backup_z, pcfg: dict, prc: dict, beta
     mask = anchor_mask(cells, goal[:2], beta)
     gf = float(G_f(bk_z[-1, :2], cells, mask, beta))
     v_ref = progress_value(bk_z[-1], "terminal", goal[:2], goal, kappa, eps)
-    return StepContext("terminal", goal.copy(), goal[:2].copy(), cells, mask, max(0.0, gf), v_ref, kappa, False,
+    f_rhs = max(-f_margin_m(V, len(cells), mask, beta), gf)
+    return StepContext("terminal", goal.copy(), goal[:2].copy(), cells, mask, f_rhs, v_ref, kappa, False,
                        bk_tau, bk_z)
 
 
@@ -224,5 +247,5 @@ def terminal_ready(route, i: int, p_now, end_xy, beta: float, tol_m: float = 0.0
     return float(G_f(np.asarray(end_xy, float)[:2], cells, anchor_mask(cells, goal, beta), beta)) <= G_TOL_M + tol_m
 
 
-__all__ = ["anchor_mask", "G_f", "progress_value", "StepContext", "extend_backup", "navigation_context",
+__all__ = ["rest_drift_m", "f_margin_m", "anchor_mask", "G_f", "progress_value", "StepContext", "extend_backup", "navigation_context",
            "terminal_context", "problem_vectors", "acceptance_reason", "backup_fits", "switch_ready", "terminal_ready", "G_TOL_M"]
