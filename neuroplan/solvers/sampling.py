@@ -336,6 +336,11 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     N = len(wps)
     beta = float(gcfg["beta"])
     rotate_within = float(dcfg["rotate_within"])
+    # DSP's J is problem (4)/(5)'s without the input-rate term: its commands jump the
+    # velocities within one sub-step, so every departure from rest would cost S (jump
+    # torque)^2 and the sampler would rather stay put (measured: terrain a, UWV, start 1,
+    # parked 0.78 m from the goal for 90 s with S = 5; it moves with S = 0)
+    pcfg_dsp = dict(pcfg, S=0.0)
 
     z = V.rest_state(*route.start)
     t, i = 0.0, 0
@@ -370,15 +375,17 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
                 lo, hi = cm.window(c0, h)
                 first = 0.0 if lo[0] <= 0.0 <= hi[0] else float(np.clip(0.0, lo[0], hi[0]))
                 cmds = np.column_stack([np.full(n * n, first), np.linspace(lo[1], hi[1], n * n)])
-            csamp = cm.hold_then_brake(cmds, ne, h, K)
+            # every command held for 1..Tc sub-steps, then braked: a vehicle that enters the
+            # terminal phase at speed can stop at the goal instead of overshooting it
+            cmds = np.vstack([cmds] * ne)
+            csamp = np.concatenate([cm.hold_then_brake(cmds[k * n * n:(k + 1) * n * n], k + 1, h, K) for k in range(ne)])
         else:
             csamp = np.repeat(cmds[:, None, :], K + 1, axis=1)
         nu = cm.profile(nu0, csamp, h, S)
         pts, psi = kinematic_rollout(cm, z, nu, h, S)
         taus = cm.inputs(nu, h, S)
         x = taus / V.tau_max
-        x_last = np.asarray(hist_tau[-1], float) / V.tau_max if hist_tau else None
-        J = horizon_cost(V, pcfg, kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x, x_last)
+        J = horizon_cost(V, pcfg_dsp, kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
         ok = free.admissible(pts, cells) & np.isfinite(J)
         if ok.any():
             best = int(np.flatnonzero(ok)[np.argmin(J[ok])])
