@@ -367,6 +367,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         nu0 = z[3:]
         c0 = cm.command_of(nu0)
         cmds = cm.grid(c0, h, n)
+        cost_kind = kind
         if kind == "terminal":
             # Procedure 1's terminal logic: plans end at rest (command for Tc, then brake), and
             # once in position the vehicle turns in place to the goal heading (nav2 DWB's
@@ -375,6 +376,11 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
                 lo, hi = cm.window(c0, h)
                 first = 0.0 if lo[0] <= 0.0 <= hi[0] else float(np.clip(0.0, lo[0], hi[0]))
                 cmds = np.column_stack([np.full(n * n, first), np.linspace(lo[1], hi[1], n * n)])
+            else:
+                # first reach the goal position (J of (4) toward p_d: its heading term turns
+                # the vehicle toward p_d), as Procedure 1's terminal auxiliary control does; J
+                # of (5) would keep the goal heading and leave a lateral offset it cannot remove
+                cost_kind = "navigate"
             # every command held for 1..Tc sub-steps, then braked: a vehicle that enters the
             # terminal phase at speed can stop at the goal instead of overshooting it
             cmds = np.vstack([cmds] * ne)
@@ -385,7 +391,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         pts, psi = kinematic_rollout(cm, z, nu, h, S)
         taus = cm.inputs(nu, h, S)
         x = taus / V.tau_max
-        J = horizon_cost(V, pcfg_dsp, kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
+        J = horizon_cost(V, pcfg_dsp, cost_kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
         ok = free.admissible(pts, cells) & np.isfinite(J)
         if ok.any():
             best = int(np.flatnonzero(ok)[np.argmin(J[ok])])
