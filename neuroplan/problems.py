@@ -13,7 +13,16 @@ with every constraint scaled to unit size:
 * (4d) obstacle avoidance: G(p_k)/obstacle_scale <= 0, k = 1..K, with the smooth conservative
   cell-membership function of SPEC §2.1;
 * (4e) rest at the end: nu_Kj / s_j = 0 for the actuated velocities (equalities h) and
-  |nu_Kj| <= tol_j for the others (ASV sway), as two inequalities.
+  |nu_Kj| <= tol_j for the others (ASV sway), as two inequalities;
+* (4f) (revision 2) the plan's end sees the anchor: (G_f(p_K) - f_rhs)/obstacle_scale <= 0,
+  G_f the function of (4d) over the cells of ``f_mask`` (those containing the anchor);
+* (4g) (revision 2) progress: (V_s(z_K) - v_ref)/obstacle_scale <= 0, V_s the smooth
+  progress measure (:meth:`HorizonProblem._V`), v_ref its value at the extended backup's end.
+  (4f) and (4g) are the last two rows of g (``i_gf``, ``i_gv``); a 0 flag in the parameters
+  switches them off (constant -1). neuroplan/acceptance.py sets them per step.
+
+J gains the input-rate term h sum_k ||x_k - x_{k-1}||^2_S (``problem.S``, x_{-1} the input
+executed last, a parameter) as Gauss-Newton residuals.
 
 The objective is divided by a per-solve positive scale ``f_scale`` (a parameter), which
 does not move the minimiser; :meth:`HorizonProblem.objective` reports unscaled values.
