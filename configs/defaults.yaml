@@ -8,6 +8,7 @@ geometry:
   corridor_margin_extra: 0.02  # m, corridors first grow by m_s + this
   waypoint_radius_max: 0.3     # m
   waypoint_radius_factor: 0.45 # r_j = min(max, factor * distance to nearest other waypoint)
+  prune_waypoints: true        # drop a waypoint whose neighbours see each other (bunched waypoints at rounded corners)
   max_grid_cells: 4000000      # refuse a box whose grid would exceed this many cells
 problem:
   Q: 1.0                       # position weight (Q = Q I2)
@@ -20,6 +21,15 @@ problem:
   obstacle_scale: 0.1          # m; G is divided by this (constraints of unit size)
   jit: true                    # compile the problem functions to C (gcc), cached in ~/.cache/neuroplan
   bound_margin: 0.002          # velocity bounds (4c) backed off by this fraction of their scale
+  # input-rate weight s (S = s I): J gains h sum_k ||x_k - x_{k-1}||^2_S, x_{-1} the input executed last
+  # (SPEC §3 rev. 2). Measured with the IPOPT planner (terrain a, start 0; arrival s / input TV per s):
+  # UWV s = 0: 29.6 / 3.15, s = 1: 29.4 / 1.02, s = 5: 30.0 / 0.61; ASV s = 0: 37.5 / 1.16,
+  # s = 1: 40.8 / 0.54, s = 5: 44.4 / 0.38 (today's code: UWV 34.2 / 2.90, ASV 47.7 / 1.07).
+  # 5 is the smallest tried that halves today's TV on both vehicles.
+  S: 5.0
+  # back-off of unactuated velocities (ASV sway), fraction of their scale: sway peaks between the
+  # nodes by up to |v''| h^2 / 8 ~ 0.2 m/s^3 (0.3 s)^2 / 8 = 0.0023 m/s = 1.1 % of 0.2 m/s
+  bound_margin_unactuated: 0.012
 neuro:
   rho: 100.0                   # augmented-Lagrangian penalty (on scaled constraints)
   eps: 1.0                     # time constant epsilon of model (3), neuronal seconds
@@ -47,8 +57,8 @@ cno:
   wavelet_zeta: 2.0
   budget_s: 20.0               # wall-clock budget per solve; best feasible point or backup on expiry
 procedure:
-  kappa: 0.1                   # m/rad, progress measure V_i
-  kappa_terminal: 0.01         # m/rad, terminal progress ||p - p_d|| + kappa_terminal |psi - psi_d|
+  kappa: 0.1                   # heading weight of the smooth progress V_s = D + kappa (D - d.[cos psi, sin psi]) of (4g)
+  kappa_terminal: 0.01         # m, terminal progress D + 2 kappa_terminal (1 - cos(psi - psi_d)) of (5)'s (4g)
   terminal_reach: 0.01         # m; terminal auxiliary control drives to p_d beyond this, else turns to psi_d
   success_pos: 0.05            # m
   success_psi: 0.1             # rad
@@ -58,6 +68,7 @@ procedure:
 dsp:
   n: 9                         # n x n command grid
   accel_factor: 1.0            # nominal accelerations = factor x bound-derived accelerations
+  rotate_within: 0.03          # m; in the terminal phase within this of p_d only turns in place are sampled
 ipopt:
   multistart: 0                # S extra random starts
   max_iter: 300

@@ -21,6 +21,7 @@ from neuroplan.world.gridpath import (
 )
 
 GEOM = load_defaults()["geometry"]
+GEOM = dict(GEOM, prune_waypoints=False)  # the visibility walk itself; pruning: tests/test_accept.py
 TERRAINS = "abcde"
 VEHICLES = ("uwv", "asv")
 CASES = [(t, v, s) for t in TERRAINS for v in VEHICLES for s in (0, 1)]

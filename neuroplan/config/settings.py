@@ -33,6 +33,7 @@ class GeometrySettings:
     corridor_margin_extra: float
     waypoint_radius_max: float
     waypoint_radius_factor: float
+    prune_waypoints: bool
     max_grid_cells: int
 
 
@@ -50,6 +51,8 @@ class ProblemSettings:
     obstacle_scale: float
     jit: bool
     bound_margin: float
+    S: float
+    bound_margin_unactuated: float
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,7 @@ class DspSettings:
 
     n: int
     accel_factor: float
+    rotate_within: float
 
 
 @dataclass(frozen=True)
@@ -207,7 +211,7 @@ _RANGES = {
     "geometry.grid_cell": (1e-6, MAX_COORD), "geometry.beta": (1e-6, 1e12),
     "geometry.inflation_extra": (0.0, MAX_COORD), "geometry.corridor_margin_extra": (0.0, MAX_COORD),
     "geometry.waypoint_radius_max": (0.0, MAX_COORD), "geometry.waypoint_radius_factor": (0.0, MAX_COORD),
-    "neuro.nu_up": (1.0, 1e6),
+    "neuro.nu_up": (1.0, 1e6), "problem.S": (0.0, 1e6),
 }
 
 

@@ -77,8 +77,9 @@ import shapely
 
 from ..config import terrain_from_resolved, vehicle_from_resolved
 from ..vehicles import Vehicle, make_vehicle
-from ..world.geometry import GEOM_TOL, cells_for_waypoint, segment_visible
+from ..world.geometry import GEOM_TOL, cells_for_waypoint
 from ..world.gridpath import plan_route
+from .acceptance import switch_ready, terminal_ready
 from .common import RunOutput, StepRecord, success
 from .plans import PlanRecorder
 
@@ -150,6 +151,13 @@ class CommandModel:
         a, b = np.meshgrid(np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n), indexing="ij")
         return np.column_stack([a.ravel(), b.ravel()])
 
+    def hold_then_brake(self, cmds: np.ndarray, n_hold: int, h: float, K: int) -> np.ndarray:
+        """Command samples (N, K+1, 2): each command held for ``n_hold`` sub-steps, then braked
+        to rest at the nominal accelerations (the terminal rollouts end at rest, like (4e))."""
+        k = np.maximum(np.arange(K + 1) - n_hold, 0)[None, :, None]
+        mag = np.maximum(np.abs(cmds)[:, None, :] - k * self.acc[None, None, :] * h, 0.0)
+        return np.sign(cmds)[:, None, :] * mag
+
     def brake(self, c0: np.ndarray, h: float, K: int) -> np.ndarray:
         """Command samples (K+1, 2) braking to rest at the nominal accelerations."""
         k = np.arange(K + 1)[:, None]
@@ -220,11 +228,12 @@ def kinematic_rollout(cm: CommandModel, z0: np.ndarray, nu: np.ndarray, h: float
 
 # ============================================================================ cost
 def horizon_cost(V: Vehicle, pcfg: dict, kind: str, target: np.ndarray, pos: np.ndarray, psi: np.ndarray,
-                 nu: np.ndarray, x: np.ndarray) -> np.ndarray:
+                 nu: np.ndarray, x: np.ndarray, x_prev: np.ndarray | None = None) -> np.ndarray:
     """J of problem (4) (``kind='navigate'``) or (5) (``'terminal'``) for candidates.
 
     pos (N, K, 2), psi (N, K), nu (N, K, nv) are the samples after sub-steps 1..K; x (N, K, m)
-    the normalised inputs tau / tau_max; target (x, y[, psi_d]). The same sums as
+    the normalised inputs tau / tau_max; target (x, y[, psi_d]); x_prev (m,) the normalised
+    input executed last (input-rate term ``problem.S``; None = 0). The same sums as
     :class:`~neuroplan.problems.HorizonProblem` (unscaled).
     """
     h = V.h
@@ -232,6 +241,11 @@ def horizon_cost(V: Vehicle, pcfg: dict, kind: str, target: np.ndarray, pos: np.
     dp = pos - np.asarray(target[:2], float)
     run = Q * np.sum(dp**2, axis=-1) + R * np.sum((nu / V.nu_scale) ** 2, axis=-1) + P * np.sum(x**2, axis=-1)
     endp = Q * np.sum(dp[:, -1] ** 2, axis=-1)
+    S = float(pcfg.get("S", 0.0))
+    if S > 0:
+        xp = np.zeros(x.shape[-1]) if x_prev is None else np.asarray(x_prev, float)
+        xs = np.concatenate([np.broadcast_to(xp, (x.shape[0], 1, x.shape[-1])), x], axis=1)
+        run = run + S * np.sum(np.diff(xs, axis=1) ** 2, axis=-1)
     if kind == "terminal":
         qpsi = float(pcfg["q_psi"])
         head = qpsi * 2.0 * (1.0 - np.cos(psi - float(target[2])))
@@ -319,16 +333,15 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     cm = CommandModel(V, float(dcfg["accel_factor"]))
     free = FreeSpace(terrain, V.footprint)
     K, ne, h = V.K, V.n_exec, V.h
-    wps, radii, goal = route.waypoints, route.radii, route.goal
+    wps, goal = route.waypoints, route.goal
     N = len(wps)
-    union = route.union
-
-    def sees(p, w, cells) -> bool:
-        """p sees w: the segment misses the inflated obstacles, or one convex cell holds both."""
-        p, w = np.asarray(p, float)[:2], np.asarray(w, float)[:2]
-        if segment_visible(p, w, union):
-            return True
-        return any(bool(np.all(FreeSpace.in_cells(np.stack([p, w]), [c]))) for c in cells)
+    beta = float(gcfg["beta"])
+    rotate_within = float(dcfg["rotate_within"])
+    # DSP's J is problem (4)/(5)'s without the input-rate term: its commands jump the
+    # velocities within one sub-step, so every departure from rest would cost S (jump
+    # torque)^2 and the sampler would rather stay put (measured: terrain a, UWV, start 1,
+    # parked 0.78 m from the goal for 90 s with S = 5; it moves with S = 0)
+    pcfg_dsp = dict(pcfg, S=0.0)
 
     z = V.rest_state(*route.start)
     t, i = 0.0, 0
@@ -340,8 +353,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     eps_t = 1e-9
     plans = PlanRecorder(V, route, "dsp")
     while t < V.Tp - eps_t:
-        if (phase == "navigation" and i == N - 1 and np.hypot(*(z[:2] - goal[:2])) <= radii[-1]
-                and sees(z, goal, cells_for_waypoint(route.cells, N - 1))):
+        if phase == "navigation" and terminal_ready(route, i, z, z[:2], beta):
             phase = "terminal"
         if phase == "terminal":
             ok_now = success(z, goal, V, prc)
@@ -357,12 +369,31 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         nu0 = z[3:]
         c0 = cm.command_of(nu0)
         cmds = cm.grid(c0, h, n)
-        csamp = np.repeat(cmds[:, None, :], K + 1, axis=1)
+        cost_kind = kind
+        if kind == "terminal":
+            # Procedure 1's terminal logic: plans end at rest (command for Tc, then brake), and
+            # once in position the vehicle turns in place to the goal heading (nav2 DWB's
+            # rotate-to-goal): only pure rotations are sampled then
+            if np.hypot(*(z[:2] - goal[:2])) <= rotate_within:
+                lo, hi = cm.window(c0, h)
+                first = 0.0 if lo[0] <= 0.0 <= hi[0] else float(np.clip(0.0, lo[0], hi[0]))
+                cmds = np.column_stack([np.full(n * n, first), np.linspace(lo[1], hi[1], n * n)])
+            else:
+                # first reach the goal position (J of (4) toward p_d: its heading term turns
+                # the vehicle toward p_d), as Procedure 1's terminal auxiliary control does; J
+                # of (5) would keep the goal heading and leave a lateral offset it cannot remove
+                cost_kind = "navigate"
+            # every command held for 1..Tc sub-steps, then braked: a vehicle that enters the
+            # terminal phase at speed can stop at the goal instead of overshooting it
+            cmds = np.vstack([cmds] * ne)
+            csamp = np.concatenate([cm.hold_then_brake(cmds[k * n * n:(k + 1) * n * n], k + 1, h, K) for k in range(ne)])
+        else:
+            csamp = np.repeat(cmds[:, None, :], K + 1, axis=1)
         nu = cm.profile(nu0, csamp, h, S)
         pts, psi = kinematic_rollout(cm, z, nu, h, S)
         taus = cm.inputs(nu, h, S)
         x = taus / V.tau_max
-        J = horizon_cost(V, pcfg, kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
+        J = horizon_cost(V, pcfg_dsp, cost_kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
         ok = free.admissible(pts, cells) & np.isfinite(J)
         if ok.any():
             best = int(np.flatnonzero(ok)[np.argmin(J[ok])])
@@ -391,10 +422,8 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         hist_z.extend(zs[1:])
         z = zs[-1].copy()
         t += V.Tc
-        if phase == "navigation" and i <= N - 2:
-            if (np.hypot(*(z[:2] - wps[i])) <= radii[i] and sees(z, wps[i], cells)
-                    and bool(free.in_cells(z[None, :2], cells_for_waypoint(route.cells, i + 1))[0])):
-                i += 1
+        if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, z[None, :2], beta):
+            i += 1  # Procedure 1's rule, the present position in place of the backup (DSP keeps none)
         if progress is not None:
             progress(t, i + 1, solve_time)
     Z = np.array(hist_z)

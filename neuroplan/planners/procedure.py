@@ -9,12 +9,15 @@ Per step, from the executed state z(t) and the backup (tau^, z^) on [t, t+dT], d
    at rest;
 2. solve problem (4) (navigation) or (5) (terminal) with warm starts {extended backup,
    shifted previous solution};
-3. accept the plan iff it passes the dense feasibility check, its end sees the waypoint,
-   and either the backup was recovering or V_i(plan end) <= V_i(extended backup end);
+3. accept the plan iff it passes the dense feasibility check and (4f)/(4g) at its end (the
+   end in a cell containing the anchor, the smooth progress V_s no worse than the extended
+   backup's; see neuroplan/acceptance.py): since revision 2 these are constraints of the
+   problem itself, so a feasible plan is accepted and a rejection means the solver failed;
    otherwise execute the extended backup (fallback);
 4. execute Tc; the executed part of the chosen trajectory becomes history and its rest
-   becomes the new backup; switch to the next waypoint when p(t) is in its disc and the
-   backup's end sees it.
+   becomes the new backup; switch to the next waypoint when p(t) or the backup's end is in
+   its disc and the backup is a feasible point of the next waypoint's (4d)/(4f)
+   (acceptance.switch_ready).
 
 The dense check here is the planner's own acceptance test (fine RK4 at ``dense_samples``
 points per sub-step, footprint distance to the uninflated obstacles and box, every
@@ -31,12 +34,19 @@ import pandas as pd
 import shapely
 
 from ..config import Terrain, terrain_from_resolved, vehicle_from_resolved
-from ..problems import HorizonProblem, ProblemData
+from ..problems import HorizonProblem
 from ..solvers.base import SolveResult
 from ..vehicles import Vehicle, make_vehicle
-from ..world.geometry import cells_for_waypoint, segment_visible
 from ..world.gridpath import plan_route
-from .common import RunOutput, StepRecord, progress_measure, success, terminal_measure
+from .acceptance import (
+    acceptance_reason,
+    navigation_context,
+    problem_vectors,
+    switch_ready,
+    terminal_context,
+    terminal_ready,
+)
+from .common import RunOutput, StepRecord, success
 from .plans import PlanRecorder
 
 
@@ -91,8 +101,14 @@ def cells_data(cells) -> tuple[list[np.ndarray], list[np.ndarray], int]:
     return [c.A for c in cells], [c.b for c in cells], len(cells)
 
 
-def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None) -> RunOutput:
+def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None,
+                  step_hook=None) -> RunOutput:
     """Procedure 1 for one resolved run config.
+
+    ``step_hook(info)``, if given, receives per step a dict with the state ``z``, waypoint
+    index ``i`` (0-based), ``phase``, the unextended backup ``backup_tau``/``backup_z``,
+    the input executed last ``x_last``, ``pvec``, the step context ``ctx``, the plan ``x_star``
+    and the verdict (``accepted``, ``reason``): what tests replay.
 
     ``solver_factory(problem) -> solver`` with ``solver.solve(pvec, warm, rng, budget_s,
     record) -> SolveResult`` (see solvers/cno.py). ``progress(t, waypoint, solve_time_s)``
@@ -110,17 +126,13 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     solvers = {"navigate": solver_factory(prob_nav), "terminal": solver_factory(prob_term)}
     budget = float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp" else float(resolved["ipopt"]["budget_s"])
     checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=2.0 * float(resolved["cno"]["feas_tol"]))
-    kappa = float(prc["kappa"])
-    kappa_t = float(prc["kappa_terminal"])
+    beta = float(gcfg["beta"])
+    feas_tol = float(resolved["cno"]["feas_tol"])
+    tol_m = feas_tol * float(pcfg["obstacle_scale"])  # (4d)/(4f) tolerance in metres
     K, ne = V.K, V.n_exec
     nb = K - ne  # backup length on [t, t + dT]
-    wps, radii = route.waypoints, route.radii
-    N = len(wps)
+    N = route.n_waypoints
     goal = route.goal
-    union = route.union
-
-    def visible(a, b) -> bool:
-        return segment_visible(a[:2], b[:2], union)
 
     z = V.rest_state(*route.start)
     t = 0.0
@@ -139,41 +151,27 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     eps_t = 1e-9
     while t < V.Tp - eps_t:
         if phase == "navigation":
-            if np.hypot(*(z[:2] - goal[:2])) <= radii[-1] and visible(goal, backup_z[-1]) and i == N - 1:
+            if terminal_ready(route, i, z, backup_z[-1], beta, tol_m):
                 phase = "terminal"
                 continue
-            target_xy = wps[i]
-            prev_xy = wps[i - 1] if i > 0 else route.start[:2]
-            recovering = not visible(target_xy, backup_z[-1])
-            aux_to = target_xy if not recovering else prev_xy
-            kind, target = "navigate", np.array([target_xy[0], target_xy[1], 0.0])
-            cells = cells_for_waypoint(route.cells, i)
+            # 1. extend the backup by the auxiliary control (a feasible point of (4a)-(4g)), the
+            # anchor of (4f)/(4g) (waypoint i, or waypoint i-1 while recovering)
+            ctx = navigation_context(V, route, i, backup_tau, backup_z, pcfg, prc, beta, tol_m)
         else:
             ok_now = success(z, goal, V, prc)
             if ok_now and success_prev:
                 break
             success_prev = ok_now
-            recovering = False
             # terminal auxiliary control in two stages: reach the goal position, then turn in
             # place to the goal heading (a nonholonomic vehicle cannot remove a lateral
             # offset without leaving the goal heading first)
-            aux_to = goal[:2] if np.hypot(*(backup_z[-1][:2] - goal[:2])) > prc["terminal_reach"] else None
-            kind, target = "terminal", goal.copy()
-            cells = cells_for_waypoint(route.cells, N - 1)
-        # 1. extend the backup by the auxiliary control (a feasible candidate ending at rest)
-        if aux_to is None:
-            ext_tau, ext_z = V.auxiliary_turn(backup_z[-1], float(goal[2]), V.Tc)
-        else:
-            ext_tau, ext_z = V.auxiliary_control(backup_z[-1], np.asarray(aux_to, float), V.Tc)
-        bk_tau = np.vstack([backup_tau, ext_tau])
-        bk_z = np.vstack([backup_z, ext_z[1:]])
+            ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta)
+        kind, recovering = ctx.kind, ctx.recovering
+        bk_tau, bk_z = ctx.ext_tau, ctx.ext_z
         # 2. solve the horizon problem
         prob = prob_nav if kind == "navigate" else prob_term
-        A, b, nc = cells_data(cells)
-        p1 = prob.pack(ProblemData(z, target, A, b, nc, 1.0))
-        x_bk = prob.to_x(bk_tau)
-        f_scale = max(1.0, prob.objective(x_bk, p1))
-        pvec = prob.pack(ProblemData(z, target, A, b, nc, f_scale))
+        x_last = np.asarray(hist_tau[-1], float) / V.tau_max if hist_tau else np.zeros(V.m)
+        p1, pvec, x_bk = problem_vectors(prob, z, ctx, x_last)
         warm = [x_bk]
         if prev_x is not None:
             shifted = np.concatenate([prev_x[ne * V.m:], np.zeros(ne * V.m)])
@@ -201,19 +199,11 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
         if x_star is not None and not reason:
             taus = prob.taus(x_star)
             zs = V.rollout(z, taus)
-            reason = checker.check(z, taus, zs)
-            if not reason:
-                if kind == "navigate":
-                    if not visible(target_xy, zs[-1]):
-                        reason = "end does not see waypoint"
-                    elif not recovering and progress_measure(zs[-1], target_xy, kappa) > progress_measure(bk_z[-1], target_xy, kappa) + 1e-9:
-                        reason = "no progress"
-                else:
-                    if not visible(goal, zs[-1]):
-                        reason = "end does not see goal"
-                    elif terminal_measure(zs[-1], goal, kappa_t) > terminal_measure(bk_z[-1], goal, kappa_t) + 1e-9:
-                        reason = "no progress"
+            reason = acceptance_reason(ctx, checker, z, taus, zs, pcfg, beta, feas_tol)
         accepted = not reason
+        if step_hook is not None:
+            step_hook(dict(z=z.copy(), i=i, phase=phase, backup_tau=backup_tau.copy(), backup_z=backup_z.copy(),
+                           x_last=x_last, pvec=pvec, ctx=ctx, x_star=x_star, accepted=accepted, reason=reason))
         if accepted:
             use_tau, use_z = taus, zs
             prev_x = x_star
@@ -232,7 +222,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
         p_tau = prob.taus(x_star) if x_star is not None else None
         with np.errstate(all="ignore"):
             p_z = V.rollout(z, p_tau) if p_tau is not None else None
-        plans.add(t, phase, steps[-1].waypoint, accepted, recovering, p_z, p_tau, bk_z, bk_tau, cells, solve_time)
+        plans.add(t, phase, steps[-1].waypoint, accepted, recovering, p_z, p_tau, bk_z, bk_tau, ctx.cells, solve_time)
         # 4. execute Tc; the rest becomes the new backup
         hist_tau.extend(use_tau[:ne])
         hist_z.extend(use_z[1:ne + 1])
@@ -240,9 +230,8 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
         backup_tau = use_tau[ne:].copy()
         backup_z = use_z[ne:].copy()
         t += V.Tc
-        if phase == "navigation" and i <= N - 2:
-            if np.hypot(*(z[:2] - wps[i])) <= radii[i] and visible(wps[i], backup_z[-1]):
-                i += 1
+        if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, backup_z[1:, :2], beta, tol_m):
+            i += 1
         if progress is not None:
             progress(t, i + 1, solve_time)
     # trajectory rows: t_k, state, input held on [t_k, t_{k+1}) (last row input 0)

@@ -13,7 +13,16 @@ with every constraint scaled to unit size:
 * (4d) obstacle avoidance: G(p_k)/obstacle_scale <= 0, k = 1..K, with the smooth conservative
   cell-membership function of SPEC §2.1;
 * (4e) rest at the end: nu_Kj / s_j = 0 for the actuated velocities (equalities h) and
-  |nu_Kj| <= tol_j for the others (ASV sway), as two inequalities.
+  |nu_Kj| <= tol_j for the others (ASV sway), as two inequalities;
+* (4f) (revision 2) the plan's end sees the anchor: (G_f(p_K) - f_rhs)/obstacle_scale <= 0,
+  G_f the function of (4d) over the cells of ``f_mask`` (those containing the anchor);
+* (4g) (revision 2) progress: (V_s(z_K) - v_ref)/obstacle_scale <= 0, V_s the smooth
+  progress measure (:meth:`HorizonProblem._V`), v_ref its value at the extended backup's end.
+  (4f) and (4g) are the last two rows of g (``i_gf``, ``i_gv``); a 0 flag in the parameters
+  switches them off (constant -1). neuroplan/acceptance.py sets them per step.
+
+J gains the input-rate term h sum_k ||x_k - x_{k-1}||^2_S (``problem.S``, x_{-1} the input
+executed last, a parameter) as Gauss-Newton residuals.
 
 The objective is divided by a per-solve positive scale ``f_scale`` (a parameter), which
 does not move the minimiser; :meth:`HorizonProblem.objective` reports unscaled values.
@@ -57,6 +66,13 @@ class ProblemData:
     cells_b: list  # per cell, (F_k,) offsets
     n_cells: int
     f_scale: float = 1.0
+    # revision 2 (SPEC §3 "Acceptance inside the problem"); the defaults switch (4f)/(4g) off
+    x_prev: np.ndarray | None = None  # (m,) normalised input executed last (input-rate term); None = 0
+    f_mask: np.ndarray | None = None  # (n_cells,) 1 for the cells of (4f) (those containing the anchor)
+    f_rhs: float | None = None  # (4f): G_f(p_K) <= f_rhs (m); None switches (4f) off (g = -1)
+    anchor: np.ndarray | None = None  # (2,) point of (4f)/(4g): the waypoint (or p_{i-1} while recovering)
+    v_ref: float | None = None  # (4g): V_s(z_K) <= v_ref (m), the extended backup's value; None: off
+    kappa: float = 0.0  # heading weight of V_s (procedure.kappa, or procedure.kappa_terminal for (5))
 
 
 class HorizonProblem:
@@ -79,9 +95,14 @@ class HorizonProblem:
         self._build()
 
     # ------------------------------------------------------------------ parameters
+    #: parameters of revision 2 after the cells: x_prev (m), f_mask (C), f_rhs, anchor (2), v_ref, kappa,
+    #: and the on/off flags of (4f), (4g)
+    def n_param_extra(self) -> int:
+        return self.m + self.max_cells + 7
+
     @property
     def n_param(self) -> int:
-        return self.nx + 3 + self.max_cells * self.max_facets * 3 + 2
+        return self.nx + 3 + self.max_cells * self.max_facets * 3 + 2 + self.n_param_extra()
 
     def pack(self, data: ProblemData) -> np.ndarray:
         """ProblemData -> the CasADi parameter vector (padding unused facets and cells)."""
@@ -101,8 +122,17 @@ class HorizonProblem:
                 # unused facets: 0.p - PAD = -PAD, never the max
             else:
                 b[k, :] = -_PAD  # unused cell: 0.p + PAD = +PAD, never the min
+        xp = np.zeros(self.m) if data.x_prev is None else np.asarray(data.x_prev, float).reshape(self.m)
+        fm = np.zeros(C)
+        fm[:nc] = 1.0 if data.f_mask is None else np.asarray(data.f_mask, float).reshape(nc)
+        if not fm.any():
+            raise ValueError("(4f) needs at least one cell")
+        anc = np.asarray(data.target, float)[:2] if data.anchor is None else np.asarray(data.anchor, float).reshape(2)
         return np.concatenate([np.asarray(data.z0, float), np.asarray(data.target, float), A.ravel(), b.ravel(),
-                               [float(nc), float(data.f_scale)]])
+                               [float(nc), float(data.f_scale)], xp, fm,
+                               [0.0 if data.f_rhs is None else float(data.f_rhs)], anc,
+                               [0.0 if data.v_ref is None else float(data.v_ref), float(data.kappa),
+                                float(data.f_rhs is not None), float(data.v_ref is not None)]])
 
     # ------------------------------------------------------------------ symbolic
     def _build(self) -> None:
@@ -119,17 +149,28 @@ class HorizonProblem:
         bb = p[o:o + C * F]
         o += C * F
         n_c, f_scale = p[o], p[o + 1]
+        o += 2
+        x_prev = p[o:o + m]
+        o += m
+        f_mask = p[o:o + C]
+        o += C
+        f_rhs, anchor, v_ref, kappa_v = p[o], p[o + 1:o + 3], p[o + 3], p[o + 4]
+        on_f, on_v = p[o + 5], p[o + 6]
 
         tau_max = V.tau_max
         s = V.nu_scale
         Q, R, P, xi = c["Q"], c["R"], c["P"], c["xi"]
         h = V.h
         bm = float(c["bound_margin"])
+        S_rate = float(c["S"])
 
         z = [z0[i] for i in range(nx)]
         res = []  # Gauss-Newton residuals
         g_vel, g_obs = [], []
         zs = [ca.vertcat(*z)]
+        # unactuated velocities (ASV sway) peak between the nodes: their own back-off
+        bmu = float(c["bound_margin_unactuated"])
+        margin_j = [bm if j in V.tracked else bmu for j in range(nv)]
         for k in range(K):
             tau = [x[k * m + j] * tau_max[j] for j in range(m)]
             z = V.rk4_step_sym(ca.vertcat(*z), ca.vertcat(*tau), h, ca)
@@ -139,6 +180,10 @@ class HorizonProblem:
             res += [math.sqrt(h * Q) * (px - tgt[0]), math.sqrt(h * Q) * (py - tgt[1])]
             res += [math.sqrt(h * R) * nu[j] / s[j] for j in range(nv)]
             res += [math.sqrt(h * P) * x[k * m + j] for j in range(m)]
+            if S_rate > 0:
+                # input rate h ||x_k - x_{k-1}||^2_S, x_{-1} the input executed last (SPEC §3, revision 2)
+                res += [math.sqrt(h * S_rate) * (x[k * m + j] - (x_prev[j] if k == 0 else x[(k - 1) * m + j]))
+                        for j in range(m)]
             if self.kind == "terminal":
                 qp = math.sqrt(h * c["q_psi"])
                 res += [qp * (ca.cos(psi) - ca.cos(tgt[2])), qp * (ca.sin(psi) - ca.sin(tgt[2]))]
@@ -146,8 +191,8 @@ class HorizonProblem:
                 # (4c) with a back-off of bound_margin (relative to s_j) so that a candidate
                 # accepted at the CNO feasibility tolerance still keeps the true bounds
                 # (a zero bound, such as the ASV's u >= 0, is not backed off: rest stays feasible)
-                bu = bm if V.nu_max[j] != 0 else 0.0
-                bl = bm if V.nu_min[j] != 0 else 0.0
+                bu = margin_j[j] if V.nu_max[j] != 0 else 0.0
+                bl = margin_j[j] if V.nu_min[j] != 0 else 0.0
                 g_vel += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
             g_obs.append(self._G(px, py, A, bb, n_c) / c["obstacle_scale"])
         pxK, pyK, psiK = z[0], z[1], z[2]
@@ -165,14 +210,23 @@ class HorizonProblem:
             # (4e) |nu_Kj| <= tol, backed off like (4c) so an accepted point keeps the true tolerance
             g_term += [(z[3 + j] - tol) / s[j] + bm, (-z[3 + j] - tol) / s[j] + bm]
         h_eq = [z[3 + j] / s[j] for j in V.rest_equal]
+        # (4f) the plan's end sees the anchor: p_K in a cell that contains it (smooth like (4d),
+        # over the cells of f_mask), relative to f_rhs (0, or the extended backup's own value)
+        # (switched off by a 0 flag: the constant -1)
+        g_f = on_f * (self._G(pxK, pyK, A, bb, ca.sum1(f_mask), mask=f_mask) - f_rhs) / c["obstacle_scale"] - (1 - on_f)
+        # (4g) progress: smooth V at the plan's end no worse than the extended backup's
+        g_v = on_v * (self._V(pxK, pyK, psiK, anchor, tgt, kappa_v, c["eps_h"]) - v_ref) / c["obstacle_scale"] - (1 - on_v)
 
         r = ca.vertcat(*res)
         f_raw = ca.sumsqr(r) + f_rest
         f = f_raw / f_scale
-        g = ca.vertcat(*g_vel, *g_obs, *g_term)
+        g = ca.vertcat(*g_vel, *g_obs, *g_term, g_f, g_v)
         heq = ca.vertcat(*h_eq)
         self.n_r, self.n_g, self.n_h = r.numel(), g.numel(), heq.numel()
         self.n_gvel, self.n_gobs = len(g_vel), len(g_obs)
+        #: indices into g of (4f) and (4g) (the last two rows)
+        self.i_gf, self.i_gv = self.n_g - 2, self.n_g - 1
+        self.f_progress = ca.Function("progress", [x, p], [g_f, g_v])
         self.x_sym, self.p_sym = x, p
         self.f_sym, self.f_raw_sym, self.g_sym, self.h_sym = f, f_raw, g, heq
         inv_fs = 1.0 / f_scale
@@ -197,15 +251,37 @@ class HorizonProblem:
             # the Hessian (metric 'newton' only) stays interpreted: it is large to compile
             self.f_fgh, self.f_derivs = compiled(self.f_fgh, FAST_FLAGS), compiled(self.f_derivs, FAST_FLAGS)
 
-    def _G(self, px, py, A, b, n_c):
-        """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1)."""
+    def _G(self, px, py, A, b, n_c, mask=None):
+        """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1).
+
+        With ``mask`` (C,) of 0/1 only the cells with mask 1 take part (the others are moved
+        _PAD outside); n_c is then the number of those cells. (4f) uses this.
+        """
         beta = self.beta
         C, F = self.max_cells, self.max_facets
         vals = []
         for k in range(C):
             a = [A[k * F + j, 0] * px + A[k * F + j, 1] * py - b[k * F + j] for j in range(F)]
-            vals.append(_smax(a, beta))
+            v = _smax(a, beta)
+            vals.append(v if mask is None else v + (1 - mask[k]) * _PAD)
         return -_smax([-v for v in vals], beta) + ca.log(n_c) / beta
+
+    def _V(self, px, py, psi, anchor, tgt, kappa, eps):
+        """Smooth progress measure V_s of (4g) at the plan's end (metres).
+
+        Problem (4): V_s = D + kappa (D - d.[cos psi, sin psi]), d = anchor - p, D = sqrt(|d|^2 + eps^2):
+        the distance plus kappa times the heading part of the navigation function (the same
+        smoothing as J's heading term). Unlike |bearing - psi| it vanishes at the anchor, so
+        it stays well conditioned beside a waypoint. Problem (5): V_s = D + 2 kappa (1 - cos(psi - psi_d)),
+        d = p_d - p (see :func:`progress_value`, the same formula in numpy).
+        """
+        if self.kind == "terminal":
+            dx, dy = tgt[0] - px, tgt[1] - py
+            D = ca.sqrt(dx * dx + dy * dy + eps ** 2)
+            return D + 2 * kappa * (1 - ca.cos(psi - tgt[2]))
+        dx, dy = anchor[0] - px, anchor[1] - py
+        D = ca.sqrt(dx * dx + dy * dy + eps ** 2)
+        return D + kappa * (D - (dx * ca.cos(psi) + dy * ca.sin(psi)))
 
     # ------------------------------------------------------------------ numeric, batched
     def _call(self, fun: ca.Function, args: list[np.ndarray], shapes: list[tuple]) -> list[np.ndarray]:

@@ -380,7 +380,11 @@ def rebuild_metrics_csv(experiment_dir: str | os.PathLike) -> Path:
         run = cfg.get("run", {}) if isinstance(cfg, dict) else {}
         row = {"run_id": rd.name, "experiment": cfg.get("experiment", experiment_dir.name)}
         row.update({k: run.get(k) for k in RUN_KEY_COLUMNS[2:]})
-        row.update({k: v for k, v in metrics.items() if k not in row})
+        for k, v in metrics.items():
+            if isinstance(v, dict):  # rejections {reason: n} -> one column per reason
+                row.update({f"{k}.{sub}": n for sub, n in v.items()})
+            elif k not in row:
+                row[k] = v
         rows.append(row)
     df = pd.DataFrame(rows, columns=None if rows else list(RUN_KEY_COLUMNS))
     out = experiment_dir / METRICS_CSV
