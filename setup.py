@@ -1,7 +1,7 @@
 """Build hook: ship the default data with the package.
 
-``configs/defaults.yaml``, ``configs/plots.yaml``, ``configs/vehicles/*.yaml`` and everything
-under ``terrains/``
+``configs/defaults.yaml``, ``configs/{plots,maps,resources}.yaml``, ``configs/vehicles/*.yaml``
+and everything under ``terrains/``
 (terrain YAMLs and the map images they name) are copied into the wheel as
 ``neuroplan/_data/``, where :mod:`neuroplan.config.resources` finds them through
 ``importlib.resources``. An editable install (``pip install -e``) skips the copy and reads
@@ -15,7 +15,8 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 ROOT = Path(__file__).resolve().parent
-DATA = [("configs/defaults.yaml", None), ("configs/plots.yaml", None), ("configs/vehicles", "*.yaml"), ("terrains", "**/*")]
+DATA = [("configs/defaults.yaml", None), ("configs/plots.yaml", None), ("configs/maps.yaml", None),
+        ("configs/resources.yaml", None), ("configs/vehicles", "*.yaml"), ("terrains", "**/*")]
 
 
 class BuildPyWithData(build_py):

@@ -17,16 +17,16 @@ import shapely
 import yaml
 from PIL import Image
 
-from neuroplan.config import maps
 from neuroplan.config import (
     ConfigError,
     load_defaults,
     load_terrain,
     load_vehicle,
+    maps,
     terrain_from_dict,
 )
-from neuroplan.world.gridpath import plan_routes
 from neuroplan.vehicles import make_vehicle
+from neuroplan.world.gridpath import plan_routes
 
 FREE, OCC, UNK = 254, 0, 205
 

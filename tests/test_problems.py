@@ -122,7 +122,7 @@ def test_fast_flags_give_bitwise_the_interpreted_numbers(tmp_path, monkeypatch):
 
     import casadi as ca
 
-    from neuroplan.problems import FAST_FLAGS, compiled
+    from neuroplan.problems.codegen import FAST_FLAGS, compiled
     if shutil.which("gcc") is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("NEUROPLAN_CACHE", str(tmp_path))

@@ -51,7 +51,8 @@ def _numbers(out: Path) -> pd.DataFrame:
 
 
 def _expected_rc(out: Path) -> int:
-    return 0 if pd.read_csv(out / SWEEP_CSV)["success"].astype(bool).all() else 1
+    """0 when every case ran (a missed goal is a result, SPEC §9 rev. 2), else 1."""
+    return 0 if pd.read_csv(out / SWEEP_CSV)["complete"].astype(bool).all() else 1
 
 
 @pytest.fixture(scope="module")

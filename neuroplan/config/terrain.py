@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from .checks import MAX_COORD, as_float, as_mapping, as_vector, check_keys, check_plain_name
-from .errors import ConfigError, show as _show
+from .errors import ConfigError
+from .errors import show as _show
 from .resources import resolve_ref
 from .yamlio import read_yaml
 
