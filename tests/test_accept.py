@@ -29,7 +29,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from neuroplan.acceptance import (
+from neuroplan.config import load_experiment, terrain_from_resolved, vehicle_from_resolved
+from neuroplan.experiments.driver import expand_cases
+from neuroplan.planners.acceptance import (
     G_f,
     acceptance_reason,
     anchor_mask,
@@ -38,15 +40,13 @@ from neuroplan.acceptance import (
     progress_value,
     terminal_context,
 )
-from neuroplan.config import load_experiment, terrain_from_resolved, vehicle_from_resolved
-from neuroplan.geometry import Cell, G_numpy, cells_for_waypoint
-from neuroplan.gridpath import plan_route, prune_waypoints
+from neuroplan.planners.procedure import SafetyChecker
 from neuroplan.problems import HorizonProblem, ProblemData
-from neuroplan.procedure import SafetyChecker
 from neuroplan.results import compute_metrics
-from neuroplan.runner import expand_cases
 from neuroplan.solvers.ipopt import IpoptSolver
 from neuroplan.vehicles import make_vehicle
+from neuroplan.world.geometry import Cell, G_numpy, cells_for_waypoint
+from neuroplan.world.gridpath import plan_route, prune_waypoints
 
 ROOT = Path(__file__).resolve().parents[1]
 BANK = ROOT / "tests" / "data" / "accept_steps.npz"

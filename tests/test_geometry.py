@@ -1,4 +1,4 @@
-"""Tests of neuroplan.geometry: margins, inflation, visibility, cells, corridors, G (SPEC §2, §2.1)."""
+"""Tests of neuroplan.world.geometry: margins, inflation, visibility, cells, corridors, G (SPEC §2, §2.1)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of neuroplan.gridpath on the five terrains and on bad inputs (SPEC §2, §2.1, §9)."""
+"""Tests of neuroplan.world.gridpath on the five terrains and on bad inputs (SPEC §2, §2.1, §9)."""
 
 from __future__ import annotations
 

@@ -45,7 +45,16 @@ import numpy as np
 import pandas as pd
 
 from ..config import ConfigError, vehicle_from_resolved
-from .bank import BANK_RUNS, QUICK_RUNS, Bank, _quick_subset, build_bank, load_bank, save_bank
+from .bank import (
+    BANK_LAYOUT,
+    BANK_RUNS,
+    QUICK_RUNS,
+    Bank,
+    _quick_subset,
+    build_bank,
+    load_bank,
+    save_bank,
+)
 from .harness import SOLVERS, apply_settings, parse_settings, profile_cno, run_bank
 from .report import _fmt_table, goals, plot_bench, summarise
 from .scaling import end_to_end, growth_exponent, plot_scaling, run_scaling, scaling_table
@@ -72,7 +81,11 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
         bank = build_bank(QUICK_RUNS if quick else BANK_RUNS, log)
     else:
         bank = load_bank(src)
-        if quick:
+        if bank.layout != BANK_LAYOUT:
+            log(f"bench: {src} was recorded for another problem layout ({bank.layout}, now {BANK_LAYOUT}); "
+                "recording the bank again")
+            bank = build_bank(QUICK_RUNS if quick else BANK_RUNS, log)
+        elif quick:
             bank = _quick_subset(bank)
     out.mkdir(parents=True, exist_ok=True)
     save_bank(bank, bank_path)

@@ -35,10 +35,16 @@ class BankProblem:
     warm: np.ndarray  # (n_warm, n)
 
 
+#: layout of the recorded parameter vectors: 2 since problem (4) gained (4f), (4g) and the
+#: input rate (issue 13); a bank of another layout is recorded again
+BANK_LAYOUT = 2
+
+
 @dataclass
 class Bank:
     runs: list  # resolved run configs the problems came from
     problems: list
+    layout: int = BANK_LAYOUT
 
 
 def _resolved_case(terrain: str, vehicle: str, start: int, planner: str = "ipopt", overrides: dict | None = None) -> dict:
@@ -122,7 +128,7 @@ def save_bank(bank: Bank, path: Path) -> None:
         arrays[f"pvec_{i}"] = p.pvec
         arrays[f"warm_{i}"] = p.warm
         meta.append({k: getattr(p, k) for k in ("problem", "vehicle", "terrain", "start", "step", "kind", "tag", "run")})
-    arrays["meta"] = np.array(json.dumps({"runs": bank.runs, "problems": meta}, default=float))
+    arrays["meta"] = np.array(json.dumps({"runs": bank.runs, "problems": meta, "layout": bank.layout}, default=float))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part.npz")
     np.savez_compressed(tmp, **arrays)
@@ -136,7 +142,7 @@ def load_bank(path: Path) -> Bank:
         probs = [BankProblem(**m, pvec=z[f"pvec_{i}"], warm=z[f"warm_{i}"]) for i, m in enumerate(meta["problems"])]
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise ConfigError(path, "bank", f"unreadable ({type(exc).__name__}: {exc}); rebuild it with --rebuild-bank") from None
-    return Bank(meta["runs"], probs)
+    return Bank(meta["runs"], probs, int(meta.get("layout", 1)))
 
 
 def primary_start(warm: np.ndarray) -> np.ndarray:
@@ -150,4 +156,4 @@ def _quick_subset(bank: Bank) -> Bank:
         if seen.get(p.vehicle, 0) < 4:
             keep.append(p)
             seen[p.vehicle] = seen.get(p.vehicle, 0) + 1
-    return Bank(bank.runs, keep)
+    return Bank(bank.runs, keep, bank.layout)

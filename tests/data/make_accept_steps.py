@@ -20,9 +20,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from neuroplan.config import load_experiment  # noqa: E402
-from neuroplan.procedure import run_procedure  # noqa: E402
-from neuroplan.runner import case_seed, expand_cases  # noqa: E402
+from neuroplan.config import case_seed, load_experiment  # noqa: E402
+from neuroplan.experiments.driver import expand_cases  # noqa: E402
+from neuroplan.planners.procedure import run_procedure  # noqa: E402
 from neuroplan.solvers import make_solver_factory  # noqa: E402
 
 CASES = [("a", "uwv", 0), ("e", "uwv", 1), ("c", "uwv", 0), ("a", "asv", 0), ("e", "asv", 1), ("d", "asv", 1)]
