@@ -162,7 +162,7 @@ def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
     * run keys ``planner, terrain, vehicle, start, seed``; and the final errors
       ``final_position_error_m``, ``final_heading_error_rad``, ``t_final_s``.
     """
-    from .vehicles import make_vehicle
+    from ..vehicles import make_vehicle
 
     terrain = terrain_from_resolved(config)
     vehicle = make_vehicle(vehicle_from_resolved(config))
