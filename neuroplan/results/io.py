@@ -204,16 +204,21 @@ def _check_frames(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame) -
         raise ValueError(f"steps columns must start with {','.join(STEPS_COLUMNS)}, got {','.join(map(str, steps.columns))}")
 
 
-def _neurons_bytes(neurons: dict[str, np.ndarray]) -> bytes:
-    arrays = {}
-    for k, v in (neurons or {}).items():
+def npz_bytes(arrays: dict[str, np.ndarray], what: str) -> bytes:
+    """``np.savez_compressed`` bytes of ``arrays``, refusing object arrays (no pickles)."""
+    out = {}
+    for k, v in (arrays or {}).items():
         a = np.asarray(v)
         if a.dtype == object:
-            raise ValueError(f"neurons[{k!r}] has dtype object (would need pickles)")
-        arrays[str(k)] = a
+            raise ValueError(f"{what}[{k!r}] has dtype object (would need pickles)")
+        out[str(k)] = a
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **out)
     return buf.getvalue()
+
+
+def _neurons_bytes(neurons: dict[str, np.ndarray]) -> bytes:
+    return npz_bytes(neurons, "neurons")
 
 
 def write_run_folder(run_dir: str | os.PathLike, config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,

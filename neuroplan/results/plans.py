@@ -47,7 +47,6 @@ trajectory.csv and steps.csv are the same with or without it.
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 
@@ -65,15 +64,8 @@ REQUIRED_KEYS = STEP_KEYS + ("planner", "state_names", "input_names", "h", "Tc",
 
 def plans_bytes(plans: dict[str, np.ndarray]) -> bytes:
     """plans.npz's bytes (compressed, no object arrays)."""
-    arrays = {}
-    for k, v in plans.items():
-        a = np.asarray(v)
-        if a.dtype == object:
-            raise ValueError(f"plans[{k!r}] has dtype object (would need pickles)")
-        arrays[str(k)] = a
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    return buf.getvalue()
+    from .io import npz_bytes
+    return npz_bytes(plans, "plans")
 
 
 def read_plans(run_dir: str | os.PathLike) -> dict[str, np.ndarray]:
