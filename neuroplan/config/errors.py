@@ -48,5 +48,3 @@ def show(v: Any) -> str:
     return s if len(s) <= 40 else s[:37] + "..."
 
 
-
-_show = show

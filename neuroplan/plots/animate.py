@@ -56,7 +56,7 @@ from ..config import ConfigError, data_root, read_yaml
 from ..results import read_run
 from ..results.plans import read_plans
 from .tables import routes_for_config
-from .terrains import INFLATED_COLOR, OBSTACLE_COLOR, draw_terrain
+from .terrains import INFLATED_COLOR, OBSTACLE_COLOR, check_output_file, draw_terrain
 
 PLOTS_CONFIG = data_root() / "configs" / "plots.yaml"
 DEFAULT_NAME = "animation.gif"
@@ -436,16 +436,7 @@ def _draw_mp4(d: _RunData, cfg: dict, fps: int, dpi: float, out: Path, progress)
 # ============================================================================ command
 def check_out_path(out: Path) -> Path:
     """A .gif or .mp4 path in an existing writable folder (ConfigError otherwise)."""
-    p = Path(out)
-    if p.suffix.lower() not in FORMATS:
-        raise ConfigError(p, "--out", "expected a .gif or .mp4 file name")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(p, "--out", f"folder {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(p, "--out", f"folder {parent} is not writable")
-    if p.is_dir():
-        raise ConfigError(p, "--out", "is a folder, expected a .gif or .mp4 file name")
+    p = check_output_file(out, FORMATS, ".gif or .mp4")
     if p.suffix.lower() == ".mp4" and shutil.which("ffmpeg") is None:
         raise ConfigError(p, "--out", "MP4 needs ffmpeg on PATH, which is not installed; use a .gif name")
     return p

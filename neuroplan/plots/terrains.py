@@ -148,19 +148,25 @@ def _colors(cmap: str, n: int) -> list:
 
 
 # ----------------------------------------------------------------------------- command
-def check_png_path(out) -> Path:
-    """Validate a PNG output path: suffix .png, existing writable parent folder, not a folder."""
+def check_output_file(out, suffixes: tuple[str, ...], what: str) -> Path:
+    """Validate an output file path (``--out``): one of ``suffixes``, an existing writable
+    parent folder, not a folder; ``what`` names the expected kind in messages (".png")."""
     p = Path(out)
-    if p.suffix.lower() != ".png":
-        raise ConfigError(p, "--out", "expected a .png file name")
+    if p.suffix.lower() not in suffixes:
+        raise ConfigError(p, "--out", f"expected a {what} file name")
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(p, "--out", f"folder {parent} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(p, "--out", f"folder {parent} is not writable")
     if p.is_dir():
-        raise ConfigError(p, "--out", "is a folder, expected a .png file name")
+        raise ConfigError(p, "--out", f"is a folder, expected a {what} file name")
     return p
+
+
+def check_png_path(out) -> Path:
+    """Validate a PNG output path: suffix .png, existing writable parent folder, not a folder."""
+    return check_output_file(out, (".png",), ".png")
 
 
 def save_figure_atomic(fig: Figure, out: Path, dpi: int = 120) -> None:
