@@ -26,7 +26,8 @@ problem:
   # node, and the dense samples overshot a bound ridden at the midpoints by up to 2.25e-4 of the
   # scale (ASV surge; see problems/horizon.py). Zero bounds are not backed off (rest stays feasible)
   bound_margin: 6.0e-4
-  S: 5.0
+  S: 5.0                       # input-rate weight of J, problem (4) (SPEC §3 rev. 2; README: the trade-off)
+  S_terminal: 5.0              # input-rate weight of problem (5) (SPEC: J's term only; README: the trade-off)
   # back-off of unactuated velocities (ASV sway), fraction of their scale: none, the midpoint rows
   # below keep them between the nodes
   bound_margin_unactuated: 0.0
@@ -70,6 +71,7 @@ procedure:
   kappa: 0.1                   # heading weight of the smooth progress V_s = D + kappa (D - d.[cos psi, sin psi]) of (4g)
   kappa_terminal: 0.01         # m, terminal progress D + 2 kappa_terminal (1 - cos(psi - psi_d)) of (5)'s (4g)
   terminal_reach: 0.01         # m; terminal auxiliary control drives to p_d beyond this, else turns to psi_d
+  align_within: 0.025          # m; (5) faces and reaches p_d while the backup's rest point is beyond success_pos, until within this
   success_pos: 0.05            # m
   success_psi: 0.1             # rad
   rest_frac: 0.01              # at rest: every velocity within this fraction of its bound

@@ -52,6 +52,7 @@ class ProblemSettings:
     jit: bool
     bound_margin: float
     S: float
+    S_terminal: float
     bound_margin_unactuated: float
     midpoint_bounds: str
     rest_band: float
@@ -108,6 +109,7 @@ class ProcedureSettings:
     kappa: float
     kappa_terminal: float
     terminal_reach: float
+    align_within: float
     success_pos: float
     success_psi: float
     rest_frac: float
@@ -223,7 +225,7 @@ _RANGES = {
     "geometry.grid_cell": (1e-6, MAX_COORD), "geometry.beta": (1e-6, 1e12),
     "geometry.inflation_extra": (0.0, MAX_COORD), "geometry.corridor_margin_extra": (0.0, MAX_COORD),
     "geometry.waypoint_radius_max": (0.0, MAX_COORD), "geometry.waypoint_radius_factor": (0.0, MAX_COORD),
-    "neuro.nu_up": (1.0, 1e6), "problem.S": (0.0, 1e6),
+    "neuro.nu_up": (1.0, 1e6), "problem.S": (0.0, 1e6), "problem.S_terminal": (0.0, 1e6),
 }
 
 

@@ -233,7 +233,7 @@ def horizon_cost(V: Vehicle, pcfg: dict, kind: str, target: np.ndarray, pos: np.
 
     pos (N, K, 2), psi (N, K), nu (N, K, nv) are the samples after sub-steps 1..K; x (N, K, m)
     the normalised inputs tau / tau_max; target (x, y[, psi_d]); x_prev (m,) the normalised
-    input executed last (input-rate term ``problem.S``; None = 0). The same sums as
+    input executed last (input-rate term ``problem.S``, ``problem.S_terminal`` for (5); None = 0). The same sums as
     :class:`~neuroplan.problems.HorizonProblem` (unscaled).
     """
     h = V.h
@@ -241,7 +241,7 @@ def horizon_cost(V: Vehicle, pcfg: dict, kind: str, target: np.ndarray, pos: np.
     dp = pos - np.asarray(target[:2], float)
     run = Q * np.sum(dp**2, axis=-1) + R * np.sum((nu / V.nu_scale) ** 2, axis=-1) + P * np.sum(x**2, axis=-1)
     endp = Q * np.sum(dp[:, -1] ** 2, axis=-1)
-    S = float(pcfg.get("S", 0.0))
+    S = float(pcfg.get("S_terminal" if kind == "terminal" else "S", 0.0))
     if S > 0:
         xp = np.zeros(x.shape[-1]) if x_prev is None else np.asarray(x_prev, float)
         xs = np.concatenate([np.broadcast_to(xp, (x.shape[0], 1, x.shape[-1])), x], axis=1)
@@ -341,7 +341,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     # velocities within one sub-step, so every departure from rest would cost S (jump
     # torque)^2 and the sampler would rather stay put (measured: terrain a, UWV, start 1,
     # parked 0.78 m from the goal for 90 s with S = 5; it moves with S = 0)
-    pcfg_dsp = dict(pcfg, S=0.0)
+    pcfg_dsp = dict(pcfg, S=0.0, S_terminal=0.0)
 
     z = V.rest_state(*route.start)
     t, i = 0.0, 0

@@ -183,6 +183,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     plans = PlanRecorder(V, route, resolved["run"]["planner"])
     phase = "navigation"
     success_prev = False
+    reaching = False  # terminal phase: (5) toward the bearing to p_d (True) or toward psi_d
     eps_t = 1e-9
     while t < V.Tp - eps_t:
         if phase == "navigation":
@@ -197,10 +198,22 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             if ok_now and success_prev:
                 break
             success_prev = ok_now
-            # terminal auxiliary control in two stages: reach the goal position, then turn in
-            # place to the goal heading (a nonholonomic vehicle cannot remove a lateral
-            # offset without leaving the goal heading first)
-            ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta)
+            # problem (5) in two stages, like the terminal auxiliary control: while the backup's
+            # rest point p^(t+dT) is farther than success_pos from p_d, (5) toward p_d with the
+            # bearing from that rest point as the target heading ("reach"), until the rest point
+            # is within procedure.align_within of p_d; then (5) toward (p_d, psi_d) ("align").
+            # (5) toward psi_d alone trades position for heading: a vessel that cannot move
+            # sideways rests 0.06-0.15 m beside or past p_d with psi_d exact, since turning
+            # away, driving and turning back costs more heading error within one horizon than
+            # the offset costs (measured on generated worlds, tests/test_terminal.py).
+            d_end = float(np.hypot(*(backup_z[-1][:2] - goal[:2])))
+            if reaching and d_end <= float(prc["align_within"]):
+                reaching = False
+            elif not reaching and d_end > float(prc["success_pos"]):
+                reaching = True
+            psi_target = (float(np.arctan2(goal[1] - backup_z[-1][1], goal[0] - backup_z[-1][0]))
+                          if reaching else None)
+            ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta, psi_target)
         kind, recovering = ctx.kind, ctx.recovering
         bk_tau, bk_z = ctx.ext_tau, ctx.ext_z
         # 2. solve the horizon problem

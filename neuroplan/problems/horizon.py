@@ -182,7 +182,7 @@ class HorizonProblem:
         Q, R, P, xi = c["Q"], c["R"], c["P"], c["xi"]
         h = V.h
         bm = float(c["bound_margin"])
-        S_rate = float(c["S"])
+        S_rate = float(c["S_terminal"] if self.kind == "terminal" else c["S"])
 
         z = [z0[i] for i in range(nx)]
         res = []  # Gauss-Newton residuals
