@@ -8,7 +8,9 @@ Per step, from the executed state z(t) and the backup (tau^, z^) on [t, t+dT], d
    visible from p^(t+dT), else toward waypoint i-1 (recovery): a feasible candidate ending
    at rest;
 2. solve problem (4) (navigation) or (5) (terminal) with warm starts {extended backup,
-   shifted previous solution};
+   shifted previous solution}; (5) in two stages, "reach" (target heading the bearing from
+   the backup's rest point to p_d, while that point is farther than success_pos from p_d)
+   and "align" (psi_d, once it is within procedure.align_within);
 3. accept the plan iff it passes the dense feasibility check and (4f)/(4g) at its end (the
    end in a cell containing the anchor, the smooth progress V_s no worse than the extended
    backup's; see neuroplan/acceptance.py): since revision 2 these are constraints of the
