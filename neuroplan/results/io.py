@@ -34,7 +34,6 @@ import os
 import platform
 import shutil
 import subprocess
-import threading
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -81,42 +80,8 @@ _READ_CSV_EXACT = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_prec
 
 
 # ============================================================================ atomic files
-def _fsync_dir(path: Path) -> None:
-    """Best-effort fsync of a directory so that renames inside it are durable."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: temp file in the same folder, fsync, ``os.replace``."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{threading.get_ident()}")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
-    _fsync_dir(path.parent)
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """UTF-8 text version of :func:`atomic_write_bytes`."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+# (in config/files.py, below every layer that writes files; re-exported here)
+from ..config.files import _fsync_dir, atomic_write_bytes, atomic_write_text  # noqa: E402,F401
 
 
 # ============================================================================ plain data

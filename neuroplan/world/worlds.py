@@ -78,7 +78,6 @@ import io
 import math
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -103,6 +102,7 @@ from ..config import (
     read_yaml,
     terrain_from_dict,
 )
+from ..config.files import atomic_write_text
 from ..config.maps import polygonise
 from .geometry import inflation_radius
 from .gridpath import Route, grid_shape, plan_routes
@@ -645,22 +645,6 @@ def sha256_text(text: str) -> str:
 
 
 # ----------------------------------------------------------------------------- writing
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-{os.getpid()}-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def check_out_dir(out: Path, force: bool) -> None:
     """Refuse (ConfigError(out, '--out')) a folder that cannot be written, or that holds
     files already and ``force`` is not given. Only looks."""
@@ -705,9 +689,9 @@ def write_worlds(out: Path, worlds: list[World]) -> list[Path]:
     paths = []
     for w in worlds:
         p = out / w.file
-        _atomic_write(p, w.text)
+        atomic_write_text(p, w.text)
         paths.append(p)
-    _atomic_write(out / WORLDS_CSV, worlds_csv_text(worlds))
+    atomic_write_text(out / WORLDS_CSV, worlds_csv_text(worlds))
     for name in sorted(stale):
         try:
             (out / name).unlink()
