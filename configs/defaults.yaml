@@ -81,6 +81,7 @@ dsp:
   n: 9                         # n x n command grid
   accel_factor: 1.0            # nominal accelerations = factor x bound-derived accelerations
   rotate_within: 0.03          # m; in the terminal phase within this of p_d only turns in place are sampled
+  safe_stop: false             # keep only commands after which braking is collision-free (DWA's admissible velocities; README)
 ipopt:
   multistart: 0                # S extra random starts
   max_iter: 300

@@ -41,9 +41,9 @@ def _clearance(terrain, footprint: float, xy: np.ndarray) -> float:
     return float(np.min(np.minimum(edge, d)) - footprint)
 
 
-def _check_run(out, resolved):
+def _check_run(out, resolved, terrain=None):
     V = make_vehicle(vehicle_from_resolved(resolved))
-    terrain = load_terrain(resolved["run"]["terrain"])
+    terrain = load_terrain(resolved["run"]["terrain"]) if terrain is None else terrain
     tr = out.trajectory
     assert list(tr.columns) == ["t", *V.state_names, *V.input_names]
     arr = tr.to_numpy(float)
@@ -60,7 +60,8 @@ def _check_run(out, resolved):
     st = out.steps
     assert len(tr) == len(st) * V.n_exec + 1
     assert set(st["phase"]) <= {"navigation", "terminal"}
-    assert (st["iterations"] == 1).all() and (st["evaluations"] == resolved["dsp"]["n"] ** 2).all()
+    nav = st["phase"] == "navigation"  # (terminal steps sample each command held for 1..Tc sub-steps)
+    assert (st["iterations"] == 1).all() and (st.loc[nav, "evaluations"] == resolved["dsp"]["n"] ** 2).all()
     assert np.all(np.isfinite(st.loc[st["accepted"], "objective"]))
     return V, Z, tau
 
@@ -150,3 +151,18 @@ def test_cost_is_the_horizon_objective(vehicle, kind, tmp_path):
                      states[..., 3:], X.reshape(4, V.K, V.m))
     ref = np.array([P.objective(x, pvec) for x in X])
     assert np.allclose(J, ref, rtol=1e-10)
+
+
+def test_dsp_safe_stop_keeps_the_asv_clear_in_world_w005(tmp_path):
+    """Issue #18, item 4: on world w005 the ASV under DSP found no admissible rollout at
+    t = 54 s and braked straight (SPEC §4.4's baseline checks no stop), its unactuated sway
+    carrying it 0.054 m into a wall, where it stayed. With ``dsp.safe_stop`` (the dynamic
+    window's admissible velocities: a command is kept only if braking after it is free) the
+    same run stays clear and reaches the goal."""
+    world = str(Path(__file__).resolve().parents[1] / "terrains" / "worlds" / "w005-rooms.yaml")
+    resolved = _resolved(tmp_path, world, "asv", 0)
+    resolved["dsp"]["safe_stop"] = True
+    out = run_dsp(resolved)
+    V, Z, tau = _check_run(out, resolved, load_terrain(world))  # collision-free at 10 points per sub-step
+    goal = out.route.goal
+    assert np.hypot(*(Z[-1, :2] - goal[:2])) <= resolved["procedure"]["success_pos"]

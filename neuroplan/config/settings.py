@@ -124,6 +124,7 @@ class DspSettings:
     n: int
     accel_factor: float
     rotate_within: float
+    safe_stop: bool
 
 
 @dataclass(frozen=True)

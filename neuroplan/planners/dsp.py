@@ -34,7 +34,12 @@ Every Tc, from the executed state z(t):
    drifting while it brakes, by up to ~0.07 m), samples may be outside by as much as the
    present position but not more, so that the vehicle can always stay put or move back.
    The small strict margin absorbs the difference between the kinematic rollout and the
-   true dynamics that are executed (well below 1e-3 m over Tc).
+   true dynamics that are executed (well below 1e-3 m over Tc). With ``dsp.safe_stop`` (off
+   by default: SPEC §4.4's baseline has no such test) a navigation command is admissible
+   only if, held for Tc and then braked at the nominal accelerations (the stop of item 7),
+   its rollout is free too: the dynamic window's "admissible velocities" (Fox, Burgard &
+   Thrun 1997), so that the brake of a step that finds no admissible rollout starts from a
+   state from which stopping was checked.
 5. *Selection.* The least cost J among the admissible rollouts, J being the objective of
    problem (4) toward the current waypoint (weights of ``problem``: position, normalised
    velocity, normalised input, terminal position and the heading part of the navigation
@@ -337,6 +342,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
     N = len(wps)
     beta = float(gcfg["beta"])
     rotate_within = float(dcfg["rotate_within"])
+    safe_stop = bool(dcfg["safe_stop"])
     # DSP's J is problem (4)/(5)'s without the input-rate term: its commands jump the
     # velocities within one sub-step, so every departure from rest would cost S (jump
     # torque)^2 and the sampler would rather stay put (measured: terrain a, UWV, start 1,
@@ -395,6 +401,16 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         x = taus / V.tau_max
         J = horizon_cost(V, pcfg_dsp, cost_kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
         ok = free.admissible(pts, cells) & np.isfinite(J)
+        if safe_stop and kind == "navigate" and ok.any():
+            # the dynamic window's admissible velocities (Fox, Burgard & Thrun 1997): a command
+            # is kept only if the vehicle can still stop after executing it for Tc, since
+            # braking is what the next step does when it finds no admissible rollout
+            # (measured: world w005, ASV, the unchecked brake slid 0.054 m into a wall on
+            # unactuated sway). The terminal rollouts end at rest already.
+            sub = np.flatnonzero(ok)
+            nu_s = cm.profile(nu0, cm.hold_then_brake(cmds[sub], ne, h, K), h, S)
+            pts_s, _ = kinematic_rollout(cm, z, nu_s, h, S)
+            ok[sub] = free.admissible(pts_s, cells)
         if ok.any():
             best = int(np.flatnonzero(ok)[np.argmin(J[ok])])
             tau_plan, nu_plan, x_plan, obj = taus[best], nu[best, S::S], x[best], float(J[best])
