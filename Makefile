@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test lint reproduce reproduce-ci terrains bench bench-quick worlds worlds-sweep clean
+.PHONY: setup test lint reproduce reproduce-ci terrains bench bench-quick worlds worlds-sweep worlds-dsp-safe clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -71,10 +71,20 @@ worlds: $(STAMP)
 # ... and NDP, IPOPT and DSP on them for both vehicles (configs/worlds-sweep.yaml, 600 cases:
 # hours on 2 cores; resumable, run it again to continue), then the summary in
 # results/worlds-sweep/worlds-summary/. WORLDS_EXECUTOR=dask runs it on a local Dask cluster.
+# Measured: 46.5 min on this 2-core machine (NDP and IPOPT 36 min, DSP 10 min).
 WORLDS_EXECUTOR ?= process
 worlds-sweep: $(STAMP)
 	$(BIN)/neuroplan sweep configs/worlds-sweep.yaml --executor $(WORLDS_EXECUTOR) $(if $(filter dask,$(WORLDS_EXECUTOR)),--dask-local 2,)
 	$(BIN)/neuroplan worlds-summary results/worlds-sweep
+	$(BIN)/neuroplan verify results/worlds-sweep/*-ndp-* results/worlds-sweep/*-ipopt-* > results/worlds-sweep/worlds-summary/verify-ndp-ipopt.txt
+	@# DSP promises no bounds, and a DSP run that collides fails verification (SPEC §5): its verdicts are results, listed, not a failed target
+	-$(BIN)/neuroplan verify results/worlds-sweep/*-dsp-* > results/worlds-sweep/worlds-summary/verify-dsp.txt
+
+# ... and DSP with dsp.safe_stop on the same worlds (configs/worlds-dsp-safe.yaml, 200 cases)
+worlds-dsp-safe: $(STAMP)
+	$(BIN)/neuroplan sweep configs/worlds-dsp-safe.yaml --executor $(WORLDS_EXECUTOR)
+	$(BIN)/neuroplan worlds-summary results/worlds-dsp-safe
+	-$(BIN)/neuroplan verify results/worlds-dsp-safe/*-dsp-* > results/worlds-dsp-safe/worlds-summary/verify-dsp.txt
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -166,3 +166,34 @@ def test_dsp_safe_stop_keeps_the_asv_clear_in_world_w005(tmp_path):
     V, Z, tau = _check_run(out, resolved, load_terrain(world))  # collision-free at 10 points per sub-step
     goal = out.route.goal
     assert np.hypot(*(Z[-1, :2] - goal[:2])) <= resolved["procedure"]["success_pos"]
+
+
+def test_dsp_asv_stall_in_world_w021_no_moving_command_is_admissible(tmp_path):
+    """Issue #18, item 4: 23 of the DSP ASV misses on the 100 worlds are "stalled", at rest
+    mid-route with every step accepted and J constant. Explained on w021 (still from 40.5 s,
+    1.5 m short of waypoint 2, heading within 0.05 rad of it): with its constant commands
+    held for the whole horizon, every command of the window that moves (u > 0) leaves the
+    corridor cells, even on a grid 20x finer than DSP's; only turns in place are
+    admissible, and none of them lowers J. No sampling of DSP's command set can move it on."""
+    from neuroplan.planners.dsp import FreeSpace
+    from neuroplan.world.geometry import cells_for_waypoint
+    world = str(Path(__file__).resolve().parents[1] / "terrains" / "worlds" / "w021-rooms.yaml")
+    resolved = _resolved(tmp_path, world, "asv", 0, Tp=60.0)
+    out = run_dsp(resolved)
+    V = make_vehicle(vehicle_from_resolved(resolved))
+    z = out.trajectory.iloc[-1][list(V.state_names)].to_numpy(float)
+    i = int(out.steps["waypoint"].iloc[-1]) - 1
+    wp = out.route.waypoints[i]
+    assert np.hypot(*(z[:2] - wp)) > 1.0 and V.at_rest(z, resolved["procedure"]["rest_frac"])
+    cm = CommandModel(V, float(resolved["dsp"]["accel_factor"]))
+    S, K, h = int(resolved["procedure"]["dense_samples"]), V.K, V.h
+    cmds = cm.grid(cm.command_of(z[3:]), h, 41)
+    nu = cm.profile(z[3:], np.repeat(cmds[:, None, :], K + 1, axis=1), h, S)
+    pts, psi = kinematic_rollout(cm, z, nu, h, S)
+    ok = FreeSpace(load_terrain(world), V.footprint).admissible(pts, cells_for_waypoint(out.route.cells, i))
+    assert ok.any() and not ok[cmds[:, 0] > 1e-9].any()  # admissible: turns in place only
+    pcfg = dict(resolved["problem"], S=0.0, S_terminal=0.0)
+    J = horizon_cost(V, pcfg, "navigate", np.array([wp[0], wp[1], 0.0]), pts[:, S::S], psi[:, S::S], nu[:, S::S],
+                     cm.inputs(nu, h, S) / V.tau_max)
+    stay = int(np.argmin(np.abs(cmds).sum(axis=1)))
+    assert J[ok].min() >= J[stay] - 1e-2 * abs(J[stay])  # no admissible turn lowers J by more than 1 %
