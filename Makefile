@@ -82,7 +82,7 @@ worlds-sweep: $(STAMP)
 
 # ... and DSP with dsp.safe_stop on the same worlds (configs/worlds-dsp-safe.yaml, 200 cases)
 worlds-dsp-safe: $(STAMP)
-	$(BIN)/neuroplan sweep configs/worlds-dsp-safe.yaml --executor $(WORLDS_EXECUTOR)
+	$(BIN)/neuroplan sweep configs/worlds-dsp-safe.yaml --executor $(WORLDS_EXECUTOR) $(if $(filter dask,$(WORLDS_EXECUTOR)),--dask-local 2,)
 	$(BIN)/neuroplan worlds-summary results/worlds-dsp-safe
 	-$(BIN)/neuroplan verify results/worlds-dsp-safe/*-dsp-* > results/worlds-dsp-safe/worlds-summary/verify-dsp.txt
 

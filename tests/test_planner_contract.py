@@ -107,6 +107,7 @@ def _execute(planner: str, vehicle: str, variant: str, tmp: Path) -> PlannerRun:
         # the input-rate term (revision 2) measures the jump from the input executed last, so J
         # is no longer monotone along the backups; the J-decrease check below is for S = 0
         resolved["problem"]["S"] = 0.0
+        resolved["problem"]["S_terminal"] = 0.0
     # the generator exactly as runner.run_case seeds it
     rng = np.random.default_rng(case_seed(resolved))
     t0 = time.perf_counter()

@@ -60,8 +60,10 @@ def _check_run(out, resolved, terrain=None):
     st = out.steps
     assert len(tr) == len(st) * V.n_exec + 1
     assert set(st["phase"]) <= {"navigation", "terminal"}
-    nav = st["phase"] == "navigation"  # (terminal steps sample each command held for 1..Tc sub-steps)
-    assert (st["iterations"] == 1).all() and (st.loc[nav, "evaluations"] == resolved["dsp"]["n"] ** 2).all()
+    nav = st["phase"] == "navigation"  # terminal steps sample each command held for 1..Tc sub-steps
+    n2 = resolved["dsp"]["n"] ** 2
+    assert (st["iterations"] == 1).all() and (st.loc[nav, "evaluations"] == n2).all()
+    assert (st.loc[~nav, "evaluations"] == n2 * V.n_exec).all()
     assert np.all(np.isfinite(st.loc[st["accepted"], "objective"]))
     return V, Z, tau
 
@@ -138,17 +140,20 @@ def test_command_window_and_profile(vehicle):
 @pytest.mark.parametrize("vehicle", ["uwv", "asv"])
 @pytest.mark.parametrize("kind", ["navigate", "terminal"])
 def test_cost_is_the_horizon_objective(vehicle, kind, tmp_path):
-    """DSP's J is the objective of problem (4) / (5) evaluated on the same samples."""
+    """DSP's J is the objective of problem (4) / (5) evaluated on the same samples, input-rate
+    term included: (4) with problem.S, (5) with problem.S_terminal (distinct values here)."""
     resolved = _resolved(tmp_path, "d", vehicle)
+    resolved["problem"]["S"], resolved["problem"]["S_terminal"] = 1.0, 3.0
     V = make_vehicle(vehicle_from_resolved(resolved))
     P = HorizonProblem(V, resolved["problem"], resolved["geometry"]["beta"], kind)
     A, b, nc = cells_data([Cell.from_vertices([[-5, -5], [5, -5], [5, 5], [-5, 5]])])
-    pvec = P.pack(ProblemData(V.rest_state(0.2, -0.1, 0.4), np.array([1.5, 0.5, 0.3]), A, b, nc, 1.0))
+    x_prev = np.linspace(-0.5, 0.5, V.m)
+    pvec = P.pack(ProblemData(V.rest_state(0.2, -0.1, 0.4), np.array([1.5, 0.5, 0.3]), A, b, nc, 1.0, x_prev=x_prev))
     rng = np.random.default_rng(3)
     X = rng.uniform(-1, 1, (4, P.n))
     states = np.array([P.states(x, pvec) for x in X])[:, 1:]
     J = horizon_cost(V, resolved["problem"], kind, np.array([1.5, 0.5, 0.3]), states[..., :2], states[..., 2],
-                     states[..., 3:], X.reshape(4, V.K, V.m))
+                     states[..., 3:], X.reshape(4, V.K, V.m), x_prev)
     ref = np.array([P.objective(x, pvec) for x in X])
     assert np.allclose(J, ref, rtol=1e-10)
 
@@ -173,8 +178,9 @@ def test_dsp_asv_stall_in_world_w021_no_moving_command_is_admissible(tmp_path):
     mid-route with every step accepted and J constant. Explained on w021 (still from 40.5 s,
     1.5 m short of waypoint 2, heading within 0.05 rad of it): with its constant commands
     held for the whole horizon, every command of the window that moves (u > 0) leaves the
-    corridor cells, even on a grid 20x finer than DSP's; only turns in place are
-    admissible, and none of them lowers J. No sampling of DSP's command set can move it on."""
+    corridor cells, even on a 41 x 41 grid (20x DSP's 81 commands); only turns in place are
+    admissible, and none of them lowers J by more than 1 %. No sampling of DSP's command
+    window moves it on."""
     from neuroplan.planners.dsp import FreeSpace
     from neuroplan.world.geometry import cells_for_waypoint
     world = str(Path(__file__).resolve().parents[1] / "terrains" / "worlds" / "w021-rooms.yaml")
@@ -196,4 +202,5 @@ def test_dsp_asv_stall_in_world_w021_no_moving_command_is_admissible(tmp_path):
     J = horizon_cost(V, pcfg, "navigate", np.array([wp[0], wp[1], 0.0]), pts[:, S::S], psi[:, S::S], nu[:, S::S],
                      cm.inputs(nu, h, S) / V.tau_max)
     stay = int(np.argmin(np.abs(cmds).sum(axis=1)))
+    assert ok[stay]
     assert J[ok].min() >= J[stay] - 1e-2 * abs(J[stay])  # no admissible turn lowers J by more than 1 %

@@ -41,8 +41,8 @@ def _resolved(terrain, overrides=None):
     return resolve_case(exp, terrain, v, "ipopt", 0, 0)
 
 
-def _run(resolved):
-    return run_procedure(resolved, make_solver_factory(resolved), np.random.default_rng(0))
+def _run(resolved, hook=None):
+    return run_procedure(resolved, make_solver_factory(resolved), np.random.default_rng(0), step_hook=hook)
 
 
 def _final_errors(out):
@@ -58,14 +58,20 @@ def test_asv_beside_goal_with_goal_heading_reaches_it():
     start = np.array([*(g[:2] + 0.114 * lateral), g[2]])  # where (5) alone came to rest
     t = dataclasses.replace(t, starts=start[None, :])
     r = _resolved(t, {"horizon.Tp": 45.0})
-    out = _run(r)
+    targets = []  # per step: the target heading of problem (5)
+    out = _run(r, lambda info: targets.append(float(info["ctx"].target[2])))
     V = make_vehicle(load_vehicle("asv"))
     z = out.trajectory.iloc[-1][list(V.state_names)].to_numpy(float)
     d, e = _final_errors(out)
     assert success(z, out.route.goal, V, r["procedure"]), (d, e)
-    # it reached the goal by facing it: the reach stage ran, then the align stage
+    # it reached the goal by facing it: the reach stage ran first (target heading the bearing
+    # to the goal, here about 90 degrees off psi_d), then the align stage (psi_d)
     assert (out.steps["phase"] == "terminal").all()
     assert out.steps["accepted"].all()
+    off = np.abs([wrap_angle(a - g[2]) for a in targets])
+    assert off[0] > 1.0 and off[-1] == 0.0
+    k = int(np.argmax(off == 0.0))
+    assert k > 0 and np.all(off[k:] == 0.0)  # reach, then align, without going back
 
 
 @pytest.mark.parametrize("world", ["w000-clutter"])
@@ -73,5 +79,6 @@ def test_asv_overshooting_the_goal_turns_back(world):
     t = load_terrain(str(WORLDS / f"{world}.yaml"))
     r = _resolved(t, {"horizon.Tp": 60.0})
     out = _run(r)
-    d, e = _final_errors(out)
-    assert d <= r["procedure"]["success_pos"] and e <= r["procedure"]["success_psi"], (d, e)
+    V = make_vehicle(load_vehicle("asv"))
+    z = out.trajectory.iloc[-1][list(V.state_names)].to_numpy(float)
+    assert success(z, out.route.goal, V, r["procedure"]), _final_errors(out)

@@ -145,6 +145,13 @@ def resolve_case(exp: Experiment, terrain: Terrain, vehicle: VehicleSpec, planne
     resolved = apply_overrides(resolved, ov, exp.source)
     check_horizon(resolved["horizon"], exp.source, "horizon", complete=True)
     settings_from_resolved(resolved)  # every section and key of the settings, typed
+    prc = resolved["procedure"]
+    if not 0.0 < float(prc["align_within"]) <= float(prc["success_pos"]):
+        # the terminal phase's two stages need 0 < align_within <= success_pos: above it the
+        # stages would alternate every step, at 0 the reach stage would never end
+        raise ConfigError(exp.source, "overrides.procedure.align_within",
+                          f"must lie in (0, procedure.success_pos = {float(prc['success_pos']):g}], "
+                          f"got {float(prc['align_within']):g}")
     if any(k.startswith("vehicle.") for k in ov if isinstance(k, str)):
         try:  # overrides of vehicle.* must leave a valid vehicle
             vehicle_from_resolved(resolved)

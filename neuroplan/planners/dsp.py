@@ -67,7 +67,7 @@ there a waypoint on the inflated boundary is never "visible" although it is reac
 steps of the terminal phase, or at Tp. steps.csv rows: phase navigation/terminal,
 ``accepted`` (an admissible rollout existed), ``objective`` J of the chosen rollout,
 ``solve_time_s`` (sampling, rollout, checks and selection), ``iterations = 1``,
-``evaluations = n^2`` and ``max_violation`` = the largest bound excess of the planned
+``evaluations = n^2`` (n^2 x Tc/h in the terminal phase, every command held for 1..Tc sub-steps) and ``max_violation`` = the largest bound excess of the planned
 inputs and velocities (scaled like the constraints of problem (2); DSP does not enforce
 them).
 """

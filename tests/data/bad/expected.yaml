@@ -89,3 +89,4 @@ map_missing_file.yaml: "t_map_missing_file.yaml: map: file not found: t_mapserve
 resource_particles.yaml: "resource_particles.yaml: cno.particles: the ndp case quick/uwv needs an estimated"
 resource_grid.yaml: "resource_grid.yaml: geometry.grid_cell: the ndp case quick/uwv needs an estimated"
 resource_dsp.yaml: "resource_dsp.yaml: dsp.n: the dsp case quick/uwv needs an estimated"
+align_within_above_success.yaml: "overrides.procedure.align_within: must lie in"
