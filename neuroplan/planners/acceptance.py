@@ -164,16 +164,17 @@ def navigation_context(V, route, i: int, backup_tau, backup_z, pcfg: dict, prc: 
 
 
 def terminal_context(V, route, backup_tau, backup_z, pcfg: dict, prc: dict, beta: float,
-                     psi_target: float | None = None) -> StepContext:
+                     reaching: bool = False) -> StepContext:
     """The same for problem (5): anchor the goal; the terminal auxiliary control drives to the
     goal position, then turns in place to the target heading (``procedure.terminal_reach``).
-    The target is the goal configuration, or with ``psi_target`` the goal position with that
-    heading (Procedure 1's "reach" stage: the bearing to the goal)."""
+    The target is the goal configuration, or while ``reaching`` (Procedure 1's "reach"
+    stage) the goal position with the bearing from the backup's rest point to it."""
     N = route.n_waypoints
     cells = cells_for_waypoint(route.cells, N - 1)
     goal = np.asarray(route.goal, float).copy()
-    if psi_target is not None:
-        goal[2] = float(psi_target)
+    if reaching:
+        d = goal[:2] - backup_z[-1][:2]
+        goal[2] = float(np.arctan2(d[1], d[0]))
     kappa, eps = float(prc["kappa_terminal"]), float(pcfg["eps_h"])
     aux_to = goal[:2] if np.hypot(*(backup_z[-1][:2] - goal[:2])) > prc["terminal_reach"] else None
     bk_tau, bk_z = extend_backup(V, backup_tau, backup_z, aux_to, float(goal[2]))

@@ -186,6 +186,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     phase = "navigation"
     success_prev = False
     reaching = False  # terminal phase: (5) toward the bearing to p_d (True) or toward psi_d
+    success_pos, align_within = float(prc["success_pos"]), float(prc["align_within"])
     eps_t = 1e-9
     while t < V.Tp - eps_t:
         if phase == "navigation":
@@ -209,13 +210,11 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             # away, driving and turning back costs more heading error within one horizon than
             # the offset costs (measured on generated worlds, tests/test_terminal.py).
             d_end = float(np.hypot(*(backup_z[-1][:2] - goal[:2])))
-            if reaching and d_end <= float(prc["align_within"]):
+            if reaching and d_end <= align_within:
                 reaching = False
-            elif not reaching and d_end > float(prc["success_pos"]):
+            elif not reaching and d_end > success_pos:
                 reaching = True
-            psi_target = (float(np.arctan2(goal[1] - backup_z[-1][1], goal[0] - backup_z[-1][0]))
-                          if reaching else None)
-            ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta, psi_target)
+            ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta, reaching)
         kind, recovering = ctx.kind, ctx.recovering
         bk_tau, bk_z = ctx.ext_tau, ctx.ext_z
         # 2. solve the horizon problem

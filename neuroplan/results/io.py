@@ -45,6 +45,11 @@ import shapely
 import yaml
 
 from ..config import ConfigError, source_checkout
+from ..config.files import (  # atomic writes live in config/ (re-exported)
+    _fsync_dir,
+    atomic_write_bytes,
+    atomic_write_text,
+)
 
 COMPLETE_MARKER = "COMPLETE"
 CONFIG_FILE = "config.yaml"
@@ -77,11 +82,6 @@ def format_float(value: float) -> str:
 
 #: pandas 3 parses floats exactly by default (and deprecates the option); pandas 2 needs it
 _READ_CSV_EXACT = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
-
-
-# ============================================================================ atomic files
-# (in config/files.py, below every layer that writes files; re-exported here)
-from ..config.files import _fsync_dir, atomic_write_bytes, atomic_write_text  # noqa: E402,F401
 
 
 # ============================================================================ plain data
