@@ -99,3 +99,20 @@ def test_recorded_kkt_point_is_an_equilibrium(bank, name):
     # and a point that is not a KKT point moves: the warm start (the extended backup) is not one
     far = m.run(bp.warm[:1], bp.pvec, max_steps=3, record=True)
     assert np.abs(far.trace["x"][-1, 0] - bp.warm[0]).max() > 1e-3
+
+
+@pytest.mark.parametrize("name", ["a-uwv-s0-k000", "b-uwv-s0-k000"])
+def test_polished_best_model_settles(bank, name):
+    """CNO's polish integrates the best model until its whole state has settled (Figs. 1 and
+    6, panel (c)): in the recorded transient the last step of the primal and of the dual
+    layer, the model's velocity and its KKT residual at the final state are all within tol
+    (before, the polish stopped on the KKT residual and the primal velocity alone, so the
+    last recorded step, the one into the final state, was above tol: 1.8e-6 in Fig. 1)."""
+    bp, P, res, cache = _problem(bank, name)
+    r = CNO(P, res["neuro"], res["cno"]).solve(bp.pvec, list(bp.warm), np.random.default_rng(0), None, record=True)
+    tol = float(res["neuro"]["tol"])
+    tr = r.trace
+    last = [np.abs(np.diff(tr[k], axis=0)).max(axis=1)[-1] for k in ("x", "lam", "mu") if tr[k].shape[1]]
+    assert max(last) <= tol, (name, last)
+    assert tr["xdot"][-1] <= tol and tr["residual"][-1] <= tol, (name, tr["xdot"][-1], tr["residual"][-1])
+    assert np.array_equal(tr["x"][-1], r.x)  # the trace ends at the returned point

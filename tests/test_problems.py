@@ -133,3 +133,31 @@ def test_fast_flags_give_bitwise_the_interpreted_numbers(tmp_path, monkeypatch):
     ref = np.asarray(fn.map(2000)(V))
     got = np.asarray(compiled(fn, FAST_FLAGS).map(2000)(V))
     assert np.array_equal(got, ref)
+
+
+def test_compiled_nlpsol_gives_the_interpreted_solve(tmp_path, monkeypatch):
+    """IPOPT on compiled C of its functions (compiled_nlpsol, used where problem.jit is on)
+    takes the same iterates as IPOPT on CasADi's interpreter: the same solution bit for bit,
+    the same iteration count, and its functions come from the library."""
+    import shutil
+
+    import casadi as ca
+
+    from neuroplan.problems import compiled_nlpsol
+    if shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("NEUROPLAN_CACHE", str(tmp_path))
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    nlp = {"x": x, "p": p, "f": (x[0] - p[0]) ** 2 + ca.sin(x[1]) * x[2] + x[2] ** 4,
+           "g": ca.vertcat(x[0] * x[1] - p[1], ca.sumsqr(x) - 2.0)}
+    opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10}
+    ref = ca.nlpsol("toy", "ipopt", nlp, opts)
+    fast = compiled_nlpsol("toy", "ipopt", nlp, opts)
+    assert list(tmp_path.glob("nlpsol-ipopt-*.so")), "nothing compiled"
+    assert fast.get_function("nlp_hess_l").class_name() == "External"
+    args = dict(x0=[0.5, 0.5, 0.5], p=[0.7, 0.2], lbx=-1, ubx=1, lbg=[-ca.inf, -ca.inf], ubg=[0, 0])
+    a, b = ref(**args), fast(**args)
+    assert np.array_equal(np.asarray(a["x"]), np.asarray(b["x"]))
+    assert np.array_equal(np.asarray(a["lam_g"]), np.asarray(b["lam_g"]))
+    assert ref.stats()["iter_count"] == fast.stats()["iter_count"]
+    assert compiled_nlpsol("toy", "ipopt", nlp, opts).get_function("nlp_f").class_name() == "External"  # cached

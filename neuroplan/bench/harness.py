@@ -177,6 +177,7 @@ class BenchIpopt:
     def __init__(self, P, res: dict):
         import casadi as ca
 
+        from ..problems import compiled_nlpsol
         from ..solvers.ipopt import IpoptSolver
         ref = IpoptSolver(P, res)
         cfg = res["ipopt"]
@@ -193,7 +194,10 @@ class BenchIpopt:
             "error_on_fail": False,
         }
         # built now, not inside a timed solve
-        self.warm = ca.nlpsol("ipopt_warm", "ipopt", nlp, {**opts, **IPOPT_WARM_START})
+        # compiled like the cold solve and CNO's functions (problem.jit): neither solver is timed
+        # on CasADi's interpreter against the other's C
+        wopts = {**opts, **IPOPT_WARM_START}
+        self.warm = compiled_nlpsol("ipopt_warm", "ipopt", nlp, wopts) if P.jit else ca.nlpsol("ipopt_warm", "ipopt", nlp, wopts)
 
     def run(self, x0: np.ndarray, pvec: np.ndarray, lam_g0: np.ndarray | None = None,
             lam_x0: np.ndarray | None = None) -> IpoptRun:

@@ -95,6 +95,7 @@ class CnoSettings:
     feas_tol: float
     polish_steps: int
     polish_metric: str
+    polish_rho_max: float
     diversity_threshold: float
     mutation_prob: float
     wavelet_g: float
@@ -213,7 +214,7 @@ _POSITIVE = {
     "geometry.grid_cell", "geometry.beta", "geometry.waypoint_radius_max", "geometry.waypoint_radius_factor",
     "geometry.max_grid_cells", "problem.obstacle_scale", "problem.eps_h", "neuro.rho", "neuro.eps", "neuro.alpha",
     "neuro.max_steps", "neuro.tol", "neuro.dual_rate", "neuro.qp_iters", "cno.particles", "cno.max_iterations", "cno.stall_iterations",
-    "cno.feas_tol", "cno.wavelet_g", "cno.wavelet_zeta", "cno.budget_s", "procedure.success_pos",
+    "cno.feas_tol", "cno.polish_rho_max", "cno.wavelet_g", "cno.wavelet_zeta", "cno.budget_s", "procedure.success_pos",
     "procedure.success_psi", "procedure.rest_frac", "procedure.dense_samples", "dsp.n", "dsp.accel_factor",
     "ipopt.max_iter", "ipopt.tol", "ipopt.budget_s",
 }

@@ -29,8 +29,10 @@ LARGE_SOURCE_BYTES = 12_000_000
 LARGE_FLAGS = ("-O1", "-march=native", "-ffp-contract=off")
 #: above this, not even -O1 pays: the ASV's K = 40 derivatives (33 MB of C) took gcc -O1
 #: 20 GB of memory, and at -O0 (67 s, 6.8 GB) ran slower than CasADi's interpreter (35
-#: against 23 ms for 10 candidates), so such functions stay interpreted
-HUGE_SOURCE_BYTES = 20_000_000
+#: against 23 ms for 10 candidates), so such functions stay interpreted. Below it: the ASV's
+#: K = 20 Hessian of the Lagrangian (20.0 MB of C) took gcc -O1 165 s and 4.5 GB and runs
+#: 13.5x faster than the interpreter (0.40 against 5.4 ms, the same numbers)
+HUGE_SOURCE_BYTES = 24_000_000
 
 
 def _cpu_id() -> str:
@@ -53,6 +55,57 @@ def cache_dir() -> Path:
     return Path(os.environ.get("NEUROPLAN_CACHE", Path.home() / ".cache" / "neuroplan"))
 
 
+def _flags_for(size: int, flags: tuple[str, ...]) -> tuple[str, ...] | None:
+    """The gcc flags for ``size`` bytes of generated C (None: too large to pay, stay interpreted)."""
+    if size > HUGE_SOURCE_BYTES:
+        return None
+    if flags == FAST_FLAGS and size > LARGE_SOURCE_BYTES:
+        return LARGE_FLAGS
+    return flags
+
+
+def _library(name: str, units: list[tuple[str, bytes, tuple[str, ...]]]) -> Path:
+    """The cached shared library of C translation units ``(stem, source, flags)``, compiled
+    one object per unit and linked (compiled now if it is not in the cache).
+
+    The library is keyed by a hash of the sources and their flags, the CasADi version and
+    (with -march=native) the CPU, and written atomically, so parallel workers may race
+    safely. Raises OSError / SubprocessError when gcc fails."""
+    h = hashlib.sha256(ca.__version__.encode())
+    for stem, src, flags in units:
+        h.update(stem.encode() + b"\0" + " ".join(flags).encode() + b"\0" + src)
+        if any("native" in f for f in flags):
+            h.update(_cpu_id().encode())
+    so = cache_dir() / f"{name}-{h.hexdigest()[:16]}.so"
+    if so.exists():
+        return so
+    with tempfile.TemporaryDirectory() as tmp:
+        objs = []
+        for stem, src, flags in units:
+            c = Path(tmp, f"{stem}.c")
+            c.write_bytes(src)
+            o = c.with_suffix(".o")
+            subprocess.run(["gcc", *flags, "-fPIC", "-c", str(c), "-o", str(o)], check=True, capture_output=True,
+                           timeout=1200)
+            objs.append(str(o))
+        out = Path(tmp, f"{name}.so")
+        subprocess.run(["gcc", "-shared", *objs, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=600)
+        so.parent.mkdir(parents=True, exist_ok=True)
+        part = so.with_suffix(f".so.part{os.getpid()}")
+        shutil.copyfile(out, part)
+        os.replace(part, so)
+    return so
+
+
+def _source(fn: ca.Function) -> bytes:
+    """CasADi's generated C of one function (its own translation unit)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+        cg.add(fn)
+        cg.generate(tmp + os.sep)
+        return Path(tmp, f"{fn.name()}.c").read_bytes()
+
+
 def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     """The same function compiled to C by CasADi's code generator and gcc, cached on disk.
 
@@ -63,33 +116,48 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     safely. Falls back to the interpreted function if compilation fails.
     """
     name = fn.name()
-    with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(fn)
-        cg.generate(tmp + os.sep)
-        src = Path(tmp, f"{name}.c").read_bytes()
-        if len(src) > HUGE_SOURCE_BYTES:
-            _warn_fallback(name, f"{len(src) / 1e6:.0f} MB of C, above the {HUGE_SOURCE_BYTES / 1e6:.0f} MB limit")
-            return fn
-        if flags == FAST_FLAGS and len(src) > LARGE_SOURCE_BYTES:
-            flags = LARGE_FLAGS
-        tag = " ".join(flags) + ca.__version__ + (_cpu_id() if any("native" in f for f in flags) else "")
-        key = hashlib.sha256(src + tag.encode()).hexdigest()[:16]
-        d = cache_dir()
-        so = d / f"{name}-{key}.so"
-        if not so.exists():
-            try:
-                d.mkdir(parents=True, exist_ok=True)
-                out = Path(tmp, f"{name}.so")
-                subprocess.run(["gcc", *flags, "-shared", "-fPIC", str(Path(tmp, f"{name}.c")), "-o", str(out), "-lm"],
-                               check=True, capture_output=True, timeout=600)
-                part = so.with_suffix(f".so.part{os.getpid()}")
-                shutil.copyfile(out, part)
-                os.replace(part, so)
-            except (OSError, subprocess.SubprocessError) as exc:
-                _warn_fallback(name, exc)
-                return fn
+    src = _source(fn)
+    fl = _flags_for(len(src), flags)
+    if fl is None:
+        _warn_fallback(name, f"{len(src) / 1e6:.0f} MB of C, above the {HUGE_SOURCE_BYTES / 1e6:.0f} MB limit")
+        return fn
+    try:
+        so = _library(name, [(name, src, fl)])
+    except (OSError, subprocess.SubprocessError) as exc:
+        _warn_fallback(name, exc)
+        return fn
     return ca.external(name, str(so))
+
+
+def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict,
+                    flags: tuple[str, ...] = FAST_FLAGS) -> ca.Function:
+    """``ca.nlpsol(name, plugin, nlp, opts)`` whose functions are compiled C, cached on disk.
+
+    The solver evaluates the functions it is built with (for IPOPT: f, g, grad f, the
+    Jacobian of g and the Hessian of the Lagrangian, from CasADi's exact AD) through the
+    same code generator and gcc as :func:`compiled`: one translation unit per function,
+    flags by its size, linked with the oracle ``nlp`` into one library that
+    ``nlpsol(name, plugin, library)`` loads. Same numbers as the interpreted solver
+    (-ffp-contract=off); falls back to it, with a warning, when a function is too large to
+    compile or gcc fails. The bench gives IPOPT this wherever CNO's functions are compiled,
+    so neither solver is timed on CasADi's interpreter against the other's C."""
+    ref = ca.nlpsol(name, plugin, nlp, opts)
+    oracle = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
+    units = []
+    for fn in [oracle] + [ref.get_function(k) for k in ref.get_function()]:
+        src = _source(fn)
+        fl = _flags_for(len(src), flags)
+        if fl is None:
+            _warn_fallback(f"{name} ({fn.name()})",
+                           f"{len(src) / 1e6:.0f} MB of C, above the {HUGE_SOURCE_BYTES / 1e6:.0f} MB limit")
+            return ref
+        units.append((fn.name(), src, fl))
+    try:
+        so = _library(f"nlpsol-{plugin}", units)  # one library for every solver of these functions
+    except (OSError, subprocess.SubprocessError) as exc:
+        _warn_fallback(name, exc)
+        return ref
+    return ca.nlpsol(name, plugin, str(so), opts)
 
 
 _WARNED: set[str] = set()

@@ -301,8 +301,11 @@ class HorizonProblem:
         self.f_states = ca.Function("states", [x, p], [ca.horzcat(*zs).T])
         self._maps: dict = {}
         if self.jit:
-            # the Hessian (metric 'newton' only) stays interpreted: it is large to compile
             self.f_fgh, self.f_derivs = compiled(self.f_fgh, FAST_FLAGS), compiled(self.f_derivs, FAST_FLAGS)
+        # the Hessian (metric 'newton': CNO's polish) is compiled on first use (K = 20: 9.5 MB of
+        # C for the UWV, 20 MB, at -O1, for the ASV; interpreted it took 2.4 and 5.5 ms per call,
+        # 12% and 19% of CNO's time on the bench's problems), as IPOPT's is (solvers/ipopt.py)
+        self._hess_compiled = not self.jit
 
     def _G(self, px, py, A, b, n_c, mask=None):
         """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1).
@@ -380,6 +383,8 @@ class HorizonProblem:
         """Hessian of f + w.g + v.h, (M, n, n), for candidates X (M, n) and weights W, Vh."""
         X = np.atleast_2d(X)
         Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
+        if not self._hess_compiled:
+            self.f_hess, self._hess_compiled = compiled(self.f_hess, FAST_FLAGS), True
         (H,) = self._call(self.f_hess, [X, Pm, W, Vh], [(self.n, self.n)])
         return H.transpose(0, 2, 1)
 

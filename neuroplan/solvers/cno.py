@@ -19,8 +19,9 @@ model that has not reached its equilibrium within a run's budget of Euler steps
 (``neuro.max_steps``) is not re-seeded: it carries on from its state in the next run (step
 2 runs every model *to its equilibrium*; the budget only bounds one run). At the end the
 best model alone is polished in the metric ``cno.polish_metric`` (default newton, the exact
-Hessian of the Lagrangian) (``cno.polish_steps`` more Euler steps, until its KKT residual
-is within ``neuro.tol``), and a best point whose model never converged gives way to the best
+Hessian of the Lagrangian) (``cno.polish_steps`` more Euler steps at most, until its whole
+state has settled: KKT residual, primal and dual velocity and its last step all within
+``neuro.tol``), and a best point whose model never converged gives way to the best
 converged one unless it is better by more than 1e-3.
 """
 
@@ -61,7 +62,9 @@ class CNO:
         # 'newton': the exact Hessian of the Lagrangian, which the Gauss-Newton metric of the
         # population lacks; near a KKT point it makes the unit Euler step a Newton-SQP step)
         pm = str(c["polish_metric"])
-        self.polisher = self.model if pm == neuro_cfg["metric"] else NeurodynamicModel(problem, dict(neuro_cfg, metric=pm))
+        # it settles with rho adapting up to cno.polish_rho_max (the dual layer's jump then clears a
+        # multiplier that the penalty rho |g| would only wear down linearly)
+        self.polisher = NeurodynamicModel(problem, dict(neuro_cfg, metric=pm, settle_rho_max=float(c["polish_rho_max"])))
 
     def fitness(self, f: np.ndarray, viol: np.ndarray) -> np.ndarray:
         """Feasibility-first fitness: f if feasible, else FEAS_OFFSET + violation.
@@ -99,7 +102,6 @@ class CNO:
         pfit = np.full(M, np.inf)
         gbest, gfit, gf, gviol = X[0].copy(), np.inf, np.inf, np.inf
         glam, gmu, gres = None, None, np.inf
-        gconv = False  # whether the best point's model reached its equilibrium (KKT residual and velocity <= tol)
         conv_best = None  # (fitness, x, f, violation, lam, mu, residual) of the best converged model
         evals, t_neuro, stall, it = 0, 0.0, 0, 0
         trace = None
@@ -126,7 +128,6 @@ class CNO:
                 significant = not np.isfinite(gfit) or fit[ib] < gfit - self.improve_tol * max(1.0, abs(gfit))
                 gbest, gfit, gf, gviol = res.x[ib].copy(), float(fit[ib]), float(res.f[ib]), float(res.violation[ib])
                 glam, gmu, gres = res.lam[ib].copy(), res.mu[ib].copy(), float(res.residual[ib])
-                gconv = bool(res.converged[ib])
                 if record and res.trace is not None:
                     trace = {k: v[:, ib] for k, v in res.trace.items()}
                 stall = 0 if significant else stall + 1
@@ -149,13 +150,14 @@ class CNO:
             going = ~res.converged & np.isfinite(res.f)
             X[going] = res.x[going]
             V[going] = 0.0
-        # final polish: the best model alone, from its state (x, lam, mu), until it reaches its
-        # equilibrium (KKT residual and velocity within the tolerance; or polish_steps more
-        # Euler steps). A best model whose KKT residual is within the tolerance may still be
-        # moving (its dual layer drifting it onto g <= -margin): it is polished too
-        if self.polish_steps > 0 and glam is not None and not gconv and not timed_out:
+        # final polish: the best model alone, from its state (x, lam, mu), until its whole state
+        # has settled (KKT residual, primal and dual velocity and its last step all within the
+        # tolerance: NeurodynamicModel.run's settle; or polish_steps more Euler steps). A best
+        # model that stopped with its KKT residual and primal velocity within the tolerance may
+        # still be moving in its dual layer (onto g <= -margin): it is polished too
+        if self.polish_steps > 0 and glam is not None and not timed_out:
             pr = self.polisher.run(gbest[None], pvec, glam[None], gmu[None], record=record, deadline=deadline,
-                                max_steps=self.polish_steps)
+                                max_steps=self.polish_steps, settle=True)
             evals += pr.evaluations
             t_neuro += float(pr.neuronal_time.sum())
             pfit_ = float(self.fitness(pr.f, pr.violation)[0])
@@ -171,7 +173,6 @@ class CNO:
                              **{k: np.concatenate([trace[k], pr.trace[k][:, 0]]) for k in trace if k != "t"}}
                 gbest, gfit, gf, gviol = pr.x[0].copy(), pfit_, float(pr.f[0]), float(pr.violation[0])
                 glam, gmu, gres = pr.lam[0].copy(), pr.mu[0].copy(), float(pr.residual[0])
-                gconv = bool(pr.converged[0])
         # a best point whose model never converged (KKT residual above tol) gives way to the
         # best converged one unless it is better by more than 1e-3 (relative)
         if not gres <= self.model.tol and conv_best is not None and \

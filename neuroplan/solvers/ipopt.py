@@ -33,7 +33,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..problems import HorizonProblem
+from ..problems import HorizonProblem, compiled_nlpsol
 from .base import SolveResult
 
 
@@ -58,7 +58,8 @@ class IpoptSolver:
             "ipopt.max_wall_time": self.budget_s,
             "error_on_fail": False,
         }
-        self.nlp = ca.nlpsol("ipopt", "ipopt", nlp, opts)
+        # compiled C where the problem's own functions are (problem.jit), the same numbers
+        self.nlp = compiled_nlpsol("ipopt", "ipopt", nlp, opts) if P.jit else ca.nlpsol("ipopt", "ipopt", nlp, opts)
         # the inequalities aim at g <= -margin (neuro.margin, the same as the neurodynamic
         # models'), so that a returned point keeps SPEC's exact bounds at the nodes despite
         # IPOPT's own tolerances; equalities stay h = 0

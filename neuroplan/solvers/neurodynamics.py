@@ -168,6 +168,8 @@ class NeurodynamicModel:
         self.nu_up = float(cfg["nu_up"])
         self.lm0 = float(cfg["lm_initial"])
         self.qp_iters = max(1, int(cfg["qp_iters"]))
+        # upper limit of rho while a run settles (CNO's polish: run(settle=True)); cno.polish_rho_max
+        self.settle_rho_max = float(cfg.get("settle_rho_max", self.rho_max))
         # the models solve (2) with g <= -margin and stop with a violation of that problem
         # within the margin, so the returned point keeps g <= 0 exactly (the Procedure's
         # acceptance test and the verifier use the exact bounds, SPEC §4.3, §5), and its KKT
@@ -240,7 +242,15 @@ class NeurodynamicModel:
         return s, lam_p, mu_p, dm, grad
 
     # ------------------------------------------------------------------ run
-    def run(self, X0, pvec, lam0=None, mu0=None, record=False, deadline=None, max_steps=None) -> NeuroResult:
+    def run(self, X0, pvec, lam0=None, mu0=None, record=False, deadline=None, max_steps=None,
+            settle=False) -> NeuroResult:
+        """Integrate the models from (X0, lam0, mu0) until each stops (see the module docstring).
+
+        ``settle`` (CNO's polish): a model stops only once its whole state has settled, i.e.
+        also its dual velocity ||lam^+ - lam||, ||mu^+ - mu|| at the state and the last step it
+        took (primal and dual, so at least one) are within tol; rho adapts to the dual layer
+        too (it grows, up to ``settle_rho_max``, after a full step that did not cut the dual
+        velocity below rho_decrease x the previous one)."""
         P = self.problem
         X = np.clip(np.array(X0, float), -1.0, 1.0)
         M, n = X.shape
@@ -264,6 +274,8 @@ class NeurodynamicModel:
         viol_prev = None
         last_full = np.zeros(M, bool)
         s_prev = np.zeros((M, n))
+        last_move = np.full(M, np.inf)  # max of the last step's |dx|, |dlam|, |dmu| (settle)
+        dv_prev = np.full(M, np.inf)  # dual velocity at the previous state (settle)
         for step_no in range(1, max_steps + 2):
             idx = np.flatnonzero(active)
             if not idx.size:
@@ -288,6 +300,19 @@ class NeurodynamicModel:
                 sets[idx] = st
                 xdot[idx] = np.abs(s).max(axis=1) / self.eps
                 done = (res[idx] <= self.tol) & (xdot[idx] * self.eps <= self.tol)
+                if settle:
+                    dv = np.abs(lam_p - lam[idx]).max(axis=1) if P.n_g else np.zeros(idx.size)
+                    if P.n_h:
+                        dv = np.maximum(dv, np.abs(mu_p - mu[idx]).max(axis=1))
+                    done &= (dv <= self.tol) & (last_move[idx] <= self.tol)
+                    # adaptive rho on the dual layer too: at a KKT point to tol whose multipliers
+                    # still creep at rho |g| per step (an inactive row whose multiplier is still
+                    # positive, the primal held by the box), rho grows, up to settle_rho_max,
+                    # until the jump clears it
+                    kkt_ok = (res[idx] <= self.tol) & (xdot[idx] * self.eps <= self.tol)
+                    slow = kkt_ok & (dv > self.tol) & (dv > self.rho_decrease * dv_prev[idx]) & last_full[idx]
+                    rho[idx[slow]] = np.minimum(rho[idx[slow]] * self.rho_growth, max(self.settle_rho_max, self.rho_max))
+                    dv_prev[idx] = dv
             else:
                 done = res[idx] <= self.tol
             if record:
@@ -353,6 +378,13 @@ class NeurodynamicModel:
             lam[idx] = li + w * (lam_p - li)
             if P.n_h:
                 mu[idx] = mi + w * (mu_p - mi)
+            if settle:
+                mv = np.abs(Xn - Xi).max(axis=1)
+                if P.n_g:
+                    mv = np.maximum(mv, np.abs(lam[idx] - li).max(axis=1))
+                if P.n_h:
+                    mv = np.maximum(mv, np.abs(mu[idx] - mi).max(axis=1))
+                last_move[idx] = mv
             t_neuro[idx] += dt * self.eps
             # derivatives at the new states: the full-step trial's where it was taken
             for key in d:
