@@ -58,11 +58,11 @@ neuro: {rho: 100.0, rho_max: 1000.0, rho_growth: 10.0, rho_decrease: 0.25, eps: 
   tol: 1.0e-06, margin: 5.0e-07}
 cno: {particles: 10, max_iterations: 10, stall_iterations: 3, improve_tol: 0.0001,
   w: 0.7298, c1: 1.496, c2: 1.496, feas_tol: 1.0e-06, polish_steps: 40, polish_metric: newton,
-  diversity_threshold: 0.05, mutation_prob: 0.2, wavelet_g: 10000.0, wavelet_zeta: 2.0,
-  budget_s: 20.0}
+  polish_rho_max: 100000000.0, diversity_threshold: 0.05, mutation_prob: 0.2, wavelet_g: 10000.0,
+  wavelet_zeta: 2.0, budget_s: 20.0}
 procedure: {kappa: 0.1, kappa_terminal: 0.01, terminal_reach: 0.01, align_within: 0.025,
   success_pos: 0.05, success_psi: 0.1, rest_frac: 0.01, dense_samples: 10, record_solves: 3}
 dsp: {n: 9, accel_factor: 1.0, rotate_within: 0.03, safe_stop: false}
 ipopt: {multistart: 0, max_iter: 300, tol: 1.0e-08, budget_s: 20.0}
 versions: {python: 3.11.7, numpy: 2.4.6, scipy: 1.17.1, casadi: 3.8.2, shapely: 2.2.0,
-  pandas: 3.1.2, neuroplan: 0.1.0, git_commit: 1fe56450889c0acf019210b8504f1d82bffe3c6a}
+  pandas: 3.1.2, neuroplan: 0.1.0, git_commit: 2b06c839d22cfb42998434c06b829af4a96c735f}
