@@ -57,7 +57,11 @@ Stopping rule per model: the KKT residual at (x, lam, mu), i.e. the natural resi
 ||x - P_Omega(x - grad_x L)||_inf of the Lagrangian L = f + lam.g + mu.h, the violation
 max(g^+, |h|) (of the problem with the margin, below) and the complementarity
 max |min(lam, -g)|, all <= tol, and the velocity ||eps x'||_inf = ||s||_inf <= tol; or the
-budget of ``max_steps`` Euler steps. Recorded runs keep, per state, x, lam, mu, the
+budget of ``max_steps`` Euler steps. A settling run (``run(settle=True)``, CNO's polish) stops
+only when, besides, the dual velocity ||lam^+ - lam||_inf, ||mu^+ - mu||_inf and the last step
+taken (primal and dual) are within tol, so the whole recorded state has come to rest; rho
+then also grows on a dual velocity that does not fall at a KKT point to tol (a multiplier
+of an inactive row wears down only by rho |g| per step otherwise). Recorded runs keep, per state, x, lam, mu, the
 velocity ||x'||_inf and the KKT residual (Figs. 1 and 6). A model whose derivatives turn non-finite stops, counts as failed.
 
 Margin (``neuro.margin``, default 5e-7 = tol/2): the models integrate the network of problem
