@@ -117,3 +117,22 @@ def test_numerical_faults_fall_back_to_backup(solver, tmp_path):
     m = compute_metrics(r, out.trajectory, out.steps, out.wall_time_s)
     v = verify_run(write_run_folder(tmp_path / "run", r, out.trajectory, out.steps, out.neurons, m))
     assert v.dynamics_ok and v.collisions_ok and v.bounds_status == "pass"
+
+
+def test_a_process_builds_each_horizon_problem_once():
+    """shared_problem: the same vehicle and settings give the same HorizonProblem object (a
+    sweep worker does not rebuild it, nor look its compiled functions up again, per run); a
+    change of kind, vehicle or problem setting gives another."""
+    from neuroplan.config import vehicle_from_resolved
+    from neuroplan.planners.procedure import shared_problem
+    from neuroplan.vehicles import make_vehicle
+    r = _resolved()
+    V = make_vehicle(vehicle_from_resolved(r))
+    nav = shared_problem(r, V, "navigate", 8)
+    assert shared_problem(_resolved(), V, "navigate", 8) is nav
+    assert shared_problem(r, V, "terminal", 8) is not nav
+    r2 = _resolved(overrides={"problem.S": 1.0})
+    assert shared_problem(r2, make_vehicle(vehicle_from_resolved(r2)), "navigate", 8) is not nav
+    ra = _resolved(vehicle="asv")
+    Pa = shared_problem(ra, make_vehicle(vehicle_from_resolved(ra)), "navigate", 8)
+    assert Pa is not nav and Pa.vehicle.m == 2 and Pa.nx != nav.nx

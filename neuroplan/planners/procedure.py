@@ -29,7 +29,10 @@ run independently of this code.
 
 from __future__ import annotations
 
+import json
+import os
 import time
+from collections import OrderedDict
 
 import numpy as np
 import pandas as pd
@@ -137,6 +140,27 @@ def cells_data(cells) -> tuple[list[np.ndarray], list[np.ndarray], int]:
     return [c.A for c in cells], [c.b for c in cells], len(cells)
 
 
+#: the HorizonProblems of this process, by what builds them (vehicle, horizon, problem settings,
+#: beta, kind, facets, NEUROPLAN_JIT): a sweep worker that runs many cases builds each one, and
+#: loads its compiled functions (which means generating their C to find them in the cache: 1-2 s
+#: for a K = 20 Hessian), once rather than once per run. The same functions, so the same numbers
+_PROBLEMS: OrderedDict = OrderedDict()
+_PROBLEMS_MAX = 4
+
+
+def shared_problem(resolved: dict, V: Vehicle, kind: str, max_facets: int) -> HorizonProblem:
+    """The HorizonProblem of this run's vehicle and settings, built once per process."""
+    key = json.dumps([resolved["vehicle"], resolved["horizon"], resolved["problem"], resolved["geometry"]["beta"],
+                      kind, int(max_facets), os.environ.get("NEUROPLAN_JIT", "1")], sort_keys=True, default=str)
+    P = _PROBLEMS.pop(key, None)
+    if P is None:
+        P = HorizonProblem(V, resolved["problem"], resolved["geometry"]["beta"], kind, max_facets=max_facets)
+    _PROBLEMS[key] = P
+    while len(_PROBLEMS) > _PROBLEMS_MAX:
+        _PROBLEMS.popitem(last=False)
+    return P
+
+
 def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None,
                   step_hook=None) -> RunOutput:
     """Procedure 1 for one resolved run config.
@@ -157,8 +181,8 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     start_idx = int(resolved["run"]["start"])
     route = plan_route(terrain, V, gcfg, start_idx)
     max_facets = max(8, max(c.n_facets for c in route.cells))
-    prob_nav = HorizonProblem(V, pcfg, gcfg["beta"], "navigate", max_facets=max_facets)
-    prob_term = HorizonProblem(V, pcfg, gcfg["beta"], "terminal", max_facets=max_facets)
+    prob_nav = shared_problem(resolved, V, "navigate", max_facets)
+    prob_term = shared_problem(resolved, V, "terminal", max_facets)
     solvers = {"navigate": solver_factory(prob_nav), "terminal": solver_factory(prob_term)}
     budget = float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp" else float(resolved["ipopt"]["budget_s"])
     checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=2.0 * float(resolved["cno"]["feas_tol"]),

@@ -306,6 +306,8 @@ class HorizonProblem:
         # C for the UWV, 20 MB, at -O1, for the ASV; interpreted it took 2.4 and 5.5 ms per call,
         # 12% and 19% of CNO's time on the bench's problems), as IPOPT's is (solvers/ipopt.py)
         self._hess_compiled = not self.jit
+        #: solvers built on this problem's symbols, kept with it (solvers/ipopt.py: one nlpsol per options)
+        self.solver_cache: dict = {}
 
     def _G(self, px, py, A, b, n_c, mask=None):
         """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1).

@@ -28,6 +28,7 @@ compatibility; IPOPT has no neuronal transients, so ``trace`` stays None.
 
 from __future__ import annotations
 
+import json
 import time
 
 import casadi as ca
@@ -58,8 +59,13 @@ class IpoptSolver:
             "ipopt.max_wall_time": self.budget_s,
             "error_on_fail": False,
         }
-        # compiled C where the problem's own functions are (problem.jit), the same numbers
-        self.nlp = compiled_nlpsol("ipopt", "ipopt", nlp, opts) if P.jit else ca.nlpsol("ipopt", "ipopt", nlp, opts)
+        # compiled C where the problem's own functions are (problem.jit), the same numbers; one
+        # solver per problem and options, kept on the problem (a process reuses its problems)
+        key = json.dumps(opts, sort_keys=True)
+        cache = P.solver_cache
+        if key not in cache:
+            cache[key] = compiled_nlpsol("ipopt", "ipopt", nlp, opts) if P.jit else ca.nlpsol("ipopt", "ipopt", nlp, opts)
+        self.nlp = cache[key]
         # the inequalities aim at g <= -margin (neuro.margin, the same as the neurodynamic
         # models'), so that a returned point keeps SPEC's exact bounds at the nodes despite
         # IPOPT's own tolerances; equalities stay h = 0
