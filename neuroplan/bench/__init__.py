@@ -104,8 +104,8 @@ def fairness_note(df: pd.DataFrame, bank_problems: list) -> str:
             "the solvers that ran on that problem. `violation` is the returned point's max scaled violation; "
             "`kkt` its KKT residual (max of the natural residual of the Lagrangian over the box, the violation "
             "and the complementarity) with the solver's own multipliers, NaN for slsqp_warm, which returns none.")
-    import shutil
-    jit = bool(d["problem"]["jit"]) and os.environ.get("NEUROPLAN_JIT", "1") != "0" and shutil.which("gcc")
+    from ..problems.codegen import jit_enabled
+    jit = jit_enabled(d["problem"]["jit"])
     text += (" Every solver evaluates the same CasADi functions of the problem (exact derivatives) as compiled C "
              "(`problem.jit`: CasADi's code generator and gcc, cached on disk; CNO's derivatives and the polish's "
              "Hessian, SLSQP's derivatives, and IPOPT's f, g, gradient, Jacobian and Hessian of the Lagrangian), so "

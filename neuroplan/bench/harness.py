@@ -170,34 +170,18 @@ class BenchIpopt:
 
     The cold solve is the planner's own NLP object (``IpoptSolver.nlp`` with its bounds
     ``lbg``/``ubg``), so from the same start it gives the planner's point bit for bit; the
-    warm-start solver is the same NLP built from the problem's public symbols with the
-    planner's options (repeated here, as solvers/ipopt.py builds them) and
-    :data:`IPOPT_WARM_START`."""
+    warm-start solver is the same NLP (``HorizonProblem.nlpsol``) with the planner's options
+    (``IpoptSolver.opts``) and :data:`IPOPT_WARM_START`."""
 
     def __init__(self, P, res: dict):
-        import casadi as ca
-
-        from ..problems import compiled_nlpsol
         from ..solvers.ipopt import IpoptSolver
         ref = IpoptSolver(P, res)
-        cfg = res["ipopt"]
         self.n, self.n_g, self.n_h = P.n, P.n_g, P.n_h
         self.cold, self.lbg, self.ubg = ref.nlp, ref.lbg, ref.ubg
-        nlp = {"x": P.x_sym, "p": P.p_sym, "f": P.f_sym, "g": ca.vertcat(P.g_sym, P.h_sym)}
-        opts = {  # as solvers/ipopt.py builds them
-            "ipopt.print_level": 0,
-            "print_time": False,
-            "ipopt.sb": "yes",
-            "ipopt.max_iter": int(cfg["max_iter"]),
-            "ipopt.tol": float(cfg["tol"]),
-            "ipopt.max_wall_time": float(cfg["budget_s"]),
-            "error_on_fail": False,
-        }
-        # built now, not inside a timed solve
+        # the planner's options and IPOPT_WARM_START, built now, not inside a timed solve;
         # compiled like the cold solve and CNO's functions (problem.jit): neither solver is timed
         # on CasADi's interpreter against the other's C
-        wopts = {**opts, **IPOPT_WARM_START}
-        self.warm = compiled_nlpsol("ipopt_warm", "ipopt", nlp, wopts) if P.jit else ca.nlpsol("ipopt_warm", "ipopt", nlp, wopts)
+        self.warm = P.nlpsol("ipopt_warm", {**ref.opts, **IPOPT_WARM_START})
 
     def run(self, x0: np.ndarray, pvec: np.ndarray, lam_g0: np.ndarray | None = None,
             lam_x0: np.ndarray | None = None) -> IpoptRun:

@@ -55,9 +55,11 @@ def cache_dir() -> Path:
     return Path(os.environ.get("NEUROPLAN_CACHE", Path.home() / ".cache" / "neuroplan"))
 
 
-def _flags_for(size: int, flags: tuple[str, ...]) -> tuple[str, ...] | None:
-    """The gcc flags for ``size`` bytes of generated C (None: too large to pay, stay interpreted)."""
+def _flags_for(name: str, size: int, flags: tuple[str, ...]) -> tuple[str, ...] | None:
+    """The gcc flags for ``size`` bytes of generated C of ``name`` (None, with a warning: too
+    large to pay, it stays interpreted)."""
     if size > HUGE_SOURCE_BYTES:
+        _warn_fallback(name, f"{size / 1e6:.0f} MB of C, above the {HUGE_SOURCE_BYTES / 1e6:.0f} MB limit")
         return None
     if flags == FAST_FLAGS and size > LARGE_SOURCE_BYTES:
         return LARGE_FLAGS
@@ -117,9 +119,8 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     """
     name = fn.name()
     src = _source(fn)
-    fl = _flags_for(len(src), flags)
+    fl = _flags_for(name, len(src), flags)
     if fl is None:
-        _warn_fallback(name, f"{len(src) / 1e6:.0f} MB of C, above the {HUGE_SOURCE_BYTES / 1e6:.0f} MB limit")
         return fn
     try:
         so = _library(name, [(name, src, fl)])
@@ -146,10 +147,8 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict,
     units = []
     for fn in [oracle] + [ref.get_function(k) for k in ref.get_function()]:
         src = _source(fn)
-        fl = _flags_for(len(src), flags)
+        fl = _flags_for(f"{name} ({fn.name()})", len(src), flags)
         if fl is None:
-            _warn_fallback(f"{name} ({fn.name()})",
-                           f"{len(src) / 1e6:.0f} MB of C, above the {HUGE_SOURCE_BYTES / 1e6:.0f} MB limit")
             return ref
         units.append((fn.name(), src, fl))
     try:
@@ -175,6 +174,11 @@ def _warn_fallback(name: str, exc: Exception | str) -> None:
         why = detail[0] if detail else f"{type(exc).__name__}: {exc}"
     print(f"neuroplan: warning: compiling {name} failed ({why}); it runs interpreted (slower, same numbers)",
           file=sys.stderr)
+
+
+def jit_enabled(jit: bool) -> bool:
+    """Whether problem functions are compiled: ``problem.jit`` on, NEUROPLAN_JIT not 0, gcc found."""
+    return bool(jit) and os.environ.get("NEUROPLAN_JIT", "1") != "0" and gcc_available()
 
 
 def gcc_available() -> bool:

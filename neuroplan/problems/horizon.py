@@ -62,15 +62,15 @@ of the navigation function of (4) (not a sum of squares).
 
 from __future__ import annotations
 
+import json
 import math
-import os
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from ..vehicles.base import Vehicle
-from .codegen import FAST_FLAGS, compiled, gcc_available
+from .codegen import FAST_FLAGS, compiled, compiled_nlpsol, jit_enabled
 
 #: padding for unused facets / cells of the free-space description
 _PAD = 1.0e3
@@ -110,8 +110,7 @@ class HorizonProblem:
         self.n = self.m * self.K
         # NEUROPLAN_JIT=0 forces interpreted functions (the test suite sets it: a cold
         # compile costs minutes on a fresh machine); results agree to rounding
-        self.jit = (bool(self.cfg["jit"]) and os.environ.get("NEUROPLAN_JIT", "1") != "0"
-                    and gcc_available())
+        self.jit = jit_enabled(self.cfg["jit"])
         self._build()
 
     # ------------------------------------------------------------------ parameters
@@ -306,8 +305,19 @@ class HorizonProblem:
         # C for the UWV, 20 MB, at -O1, for the ASV; interpreted it took 2.4 and 5.5 ms per call,
         # 12% and 19% of CNO's time on the bench's problems), as IPOPT's is (solvers/ipopt.py)
         self._hess_compiled = not self.jit
-        #: solvers built on this problem's symbols, kept with it (solvers/ipopt.py: one nlpsol per options)
-        self.solver_cache: dict = {}
+        self._nlpsols: dict = {}  # nlpsol(): one solver per name and options
+
+    def nlpsol(self, name: str, opts: dict, plugin: str = "ipopt") -> ca.Function:
+        """``nlpsol`` of this problem, min f s.t. vertcat(g, h) (bounds are the caller's), x in the
+        box: compiled C where the problem's own functions are (``problem.jit``; the same numbers,
+        see :func:`~neuroplan.problems.codegen.compiled_nlpsol`), built once per name and options
+        and kept with the problem (a process reuses its problems)."""
+        key = (name, plugin, json.dumps(opts, sort_keys=True, default=str))
+        if key not in self._nlpsols:
+            nlp = {"x": self.x_sym, "p": self.p_sym, "f": self.f_sym, "g": ca.vertcat(self.g_sym, self.h_sym)}
+            self._nlpsols[key] = (compiled_nlpsol(name, plugin, nlp, opts) if self.jit
+                                  else ca.nlpsol(name, plugin, nlp, opts))
+        return self._nlpsols[key]
 
     def _G(self, px, py, A, b, n_c, mask=None):
         """Constraint (4d): G(p) = smin_k smax_j (a_kj.p - b_kj) + ln(n_c)/beta (SPEC §2.1).

@@ -28,13 +28,11 @@ compatibility; IPOPT has no neuronal transients, so ``trace`` stays None.
 
 from __future__ import annotations
 
-import json
 import time
 
-import casadi as ca
 import numpy as np
 
-from ..problems import HorizonProblem, compiled_nlpsol
+from ..problems import HorizonProblem
 from .base import SolveResult
 
 
@@ -49,8 +47,7 @@ class IpoptSolver:
         self.budget_s = float(cfg["budget_s"])
         P = problem
         self.n, self.n_g, self.n_h = P.n, P.n_g, P.n_h
-        nlp = {"x": P.x_sym, "p": P.p_sym, "f": P.f_sym, "g": ca.vertcat(P.g_sym, P.h_sym)}
-        opts = {
+        self.opts = opts = {  # the bench's warm IPOPT adds its warm-start options to these
             "ipopt.print_level": 0,
             "print_time": False,
             "ipopt.sb": "yes",
@@ -59,13 +56,7 @@ class IpoptSolver:
             "ipopt.max_wall_time": self.budget_s,
             "error_on_fail": False,
         }
-        # compiled C where the problem's own functions are (problem.jit), the same numbers; one
-        # solver per problem and options, kept on the problem (a process reuses its problems)
-        key = json.dumps(opts, sort_keys=True)
-        cache = P.solver_cache
-        if key not in cache:
-            cache[key] = compiled_nlpsol("ipopt", "ipopt", nlp, opts) if P.jit else ca.nlpsol("ipopt", "ipopt", nlp, opts)
-        self.nlp = cache[key]
+        self.nlp = P.nlpsol("ipopt", opts)  # compiled C where the problem's functions are (problem.jit)
         # the inequalities aim at g <= -margin (neuro.margin, the same as the neurodynamic
         # models'), so that a returned point keeps SPEC's exact bounds at the nodes despite
         # IPOPT's own tolerances; equalities stay h = 0

@@ -173,7 +173,7 @@ class NeurodynamicModel:
         self.lm0 = float(cfg["lm_initial"])
         self.qp_iters = max(1, int(cfg["qp_iters"]))
         # upper limit of rho while a run settles (CNO's polish: run(settle=True)); cno.polish_rho_max
-        self.settle_rho_max = float(cfg.get("settle_rho_max", self.rho_max))
+        self.settle_rho_max = max(float(cfg.get("settle_rho_max", self.rho_max)), self.rho_max)
         # the models solve (2) with g <= -margin and stop with a violation of that problem
         # within the margin, so the returned point keeps g <= 0 exactly (the Procedure's
         # acceptance test and the verifier use the exact bounds, SPEC §4.3, §5), and its KKT
@@ -303,19 +303,19 @@ class NeurodynamicModel:
                 s, lam_p, mu_p, dm, grad = self.step(X[idx], dsub, lam[idx], mu[idx], nu[idx], rho[idx], pvec, st)
                 sets[idx] = st
                 xdot[idx] = np.abs(s).max(axis=1) / self.eps
-                done = (res[idx] <= self.tol) & (xdot[idx] * self.eps <= self.tol)
+                kkt_ok = (res[idx] <= self.tol) & (xdot[idx] * self.eps <= self.tol)
+                done = kkt_ok
                 if settle:
                     dv = np.abs(lam_p - lam[idx]).max(axis=1) if P.n_g else np.zeros(idx.size)
                     if P.n_h:
                         dv = np.maximum(dv, np.abs(mu_p - mu[idx]).max(axis=1))
-                    done &= (dv <= self.tol) & (last_move[idx] <= self.tol)
+                    done = kkt_ok & (dv <= self.tol) & (last_move[idx] <= self.tol)
                     # adaptive rho on the dual layer too: at a KKT point to tol whose multipliers
                     # still creep at rho |g| per step (an inactive row whose multiplier is still
                     # positive, the primal held by the box), rho grows, up to settle_rho_max,
                     # until the jump clears it
-                    kkt_ok = (res[idx] <= self.tol) & (xdot[idx] * self.eps <= self.tol)
                     slow = kkt_ok & (dv > self.tol) & (dv > self.rho_decrease * dv_prev[idx]) & last_full[idx]
-                    rho[idx[slow]] = np.minimum(rho[idx[slow]] * self.rho_growth, max(self.settle_rho_max, self.rho_max))
+                    rho[idx[slow]] = np.minimum(rho[idx[slow]] * self.rho_growth, self.settle_rho_max)
                     dv_prev[idx] = dv
             else:
                 done = res[idx] <= self.tol
