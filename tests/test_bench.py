@@ -88,7 +88,8 @@ def _goal_rows(n=20, cno_off=(0, 1), ipopt_off=(5,), kkt_bad=(0,), cno_t=0.05, i
     for i in range(n):
         for s, J, t in (("cno", 1.0 + (0.01 if i in cno_off else 0.0), cno_t),
                         ("ipopt_warm", 1.0 + (0.01 if i in ipopt_off else 0.0), ip_t),
-                        ("ipopt_multi10", 1.0, 0.2), ("slsqp_warm", 1.0, 0.02)):
+                        ("ipopt_multi10", 1.0, 0.2), ("slsqp_warm", 1.0, 0.02), ("fatrop_warm", 1.0, 0.005),
+                        ("fatrop_multi10", 1.0, 0.1)):
             rows.append({"problem": f"p{i:02d}", "vehicle": "uwv", "solver": s, "solve_time_s": t, "objective": J,
                          "feasible": True, "violation": 0.0,
                          "kkt": float("nan") if s == "slsqp_warm" else (1e-3 if i in kkt_bad else 1e-7)})
@@ -101,6 +102,7 @@ def test_goals_are_issue_14s():
     assert list(gl) == ["uwv: CNO violation <= 1e-6 and KKT residual <= 1e-6 on >= 95%",
                         "CNO within 1e-3 of the best on >= 99% of the problems",
                         "uwv: CNO median <= warm IPOPT median", "uwv: CNO p95 <= 2 x warm IPOPT p95",
+                        "uwv: CNO median <= fatrop_multi10 median (ten models against ten local solves)",
                         "problems where any solver beats warm IPOPT by more than 1e-3 (informational)"]
     ok, meas = gl["uwv: CNO violation <= 1e-6 and KKT residual <= 1e-6 on >= 95%"]
     assert ok and meas == "95.0% (19/20)"
@@ -110,6 +112,9 @@ def test_goals_are_issue_14s():
     assert not ok and meas.endswith("(ratio 5.00)")
     ok, meas = gl["uwv: CNO p95 <= 2 x warm IPOPT p95"]
     assert not ok and meas.endswith("(ratio 5.00)")
+    ok, meas = gl["uwv: CNO median <= fatrop_multi10 median (ten models against ten local solves)"]
+    assert ok and meas == ("50 ms against 100 ms; CNO's median over each solver's: fatrop_warm 10.00, "
+                           "fatrop_multi10 0.50, ipopt_warm 5.00, ipopt_multi10 0.25")
     ok, meas = gl["problems where any solver beats warm IPOPT by more than 1e-3 (informational)"]
     assert ok and meas.startswith("1 of 20: p05 (") and "slsqp_warm" in meas
     # a violation above 1e-6 fails the KKT goal even with a small residual
@@ -131,7 +136,7 @@ def test_an_infeasible_warm_ipopt_is_beaten():
 
 
 @pytest.mark.parametrize("subset", [("ipopt_warm", "slsqp_warm"), ("cno",), ("ipopt_warm",), ("slsqp_warm",),
-                                    ("cno", "ipopt_multi10")])
+                                    ("cno", "ipopt_multi10"), ("cno", "fatrop_multi10"), ("fatrop_warm", "ipopt_warm")])
 def test_goals_for_any_subset_of_solvers(subset):
     """Any subset gives goals without a traceback (it was a KeyError in goals())."""
     rows = [r for r in _goal_rows() if r["solver"] in subset]
@@ -141,7 +146,8 @@ def test_goals_for_any_subset_of_solvers(subset):
     has_cno, has_ip = "cno" in subset, "ipopt_warm" in subset
     assert any("KKT" in n for n in names) == has_cno
     assert any("within 1e-3" in n for n in names) == has_cno
-    assert any("median" in n for n in names) == (has_cno and has_ip)
+    assert any("warm IPOPT median" in n for n in names) == (has_cno and has_ip)
+    assert any("fatrop_multi10 median" in n for n in names) == (has_cno and "fatrop_multi10" in subset)
     assert any("beats warm IPOPT" in n for n in names) == (has_ip and len(subset) > 1)
     assert len(report.summarise(df)) == len(subset)
 
@@ -242,7 +248,7 @@ def test_run_bank_judges_every_solver_alike(tiny_bank):
         assert (g.feasible == (g.violation <= 1e-6)).all()  # one tolerance for every solver
         s = g.set_index("solver")
         assert np.isnan(s.at["slsqp_warm", "kkt"])  # SLSQP returns no multipliers
-        for name in ("cno", "ipopt_warm", "ipopt_multi10"):
+        for name in ("cno", "ipopt_warm", "ipopt_multi10", "fatrop_warm", "fatrop_multi10"):
             assert np.isfinite(s.at[name, "kkt"]) and s.at[name, "kkt"] >= s.at[name, "violation"], (pid, name)
     # recomputing a solver's objective, violation and KKT residual from scratch gives the recorded values
     bp = next(p for p in tb.problems if p.lam_g0.size)
@@ -381,3 +387,20 @@ def test_a_bank_that_does_not_fit_todays_rows_is_found(tiny_bank):
     assert harness.bank_duals(bp) is not None and harness.bank_duals(bp, P) is None
     bad.problems[0].pvec = bad.problems[0].pvec[:-1]
     assert "1 parameter vectors of another length" in harness.bank_misfit(bad)
+
+
+def test_scaling_rows_for_cno_and_fatrop(tiny_bank):
+    """The scaling study (issue 17): CNO against K (M = 10) and M (K = 20), fatrop_warm against K
+    (M = 1) beside it, gaps against the best of CNO and the reference solves; the exponents fit."""
+    from neuroplan.bench import scaling
+    tb, _ = tiny_bank
+    raw = scaling.run_scaling(tb, 1, Ks=(10, 20), Ms=(5, 10), log=None)
+    assert set(raw.solver) == {"cno", "fatrop_warm"}
+    assert set(zip(raw.solver, raw.K, raw.M, strict=True)) == {("cno", 10, 10), ("cno", 20, 10), ("cno", 20, 5),
+                                                              ("fatrop_warm", 10, 1), ("fatrop_warm", 20, 1)}
+    assert (raw.solve_time_s > 0).all() and (raw.gap.dropna() >= 0).all()
+    tab = scaling.scaling_table(raw)
+    assert list(tab.columns[:4]) == ["vehicle", "solver", "K", "M"]
+    for solver in ("cno", "fatrop_warm"):
+        assert np.isfinite(scaling.growth_exponent(tab, "uwv", "K", solver))
+    assert np.isfinite(scaling.growth_exponent(tab, "uwv", "M"))

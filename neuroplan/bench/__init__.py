@@ -108,14 +108,21 @@ def fairness_note(df: pd.DataFrame, bank_problems: list) -> str:
     jit = jit_enabled(d["problem"]["jit"])
     text += (" Every solver evaluates the same CasADi functions of the problem (exact derivatives) as compiled C "
              "(`problem.jit`: CasADi's code generator and gcc, cached on disk; CNO's derivatives and the polish's "
-             "Hessian, SLSQP's derivatives, and IPOPT's f, g, gradient, Jacobian and Hessian of the Lagrangian), so "
-             "no solver is timed on CasADi's interpreter against another's C." if jit else
+             "Hessian, SLSQP's derivatives, IPOPT's and FATROP's f, g, gradient, Jacobian and Hessian of the "
+             "Lagrangian), so no solver is timed on CasADi's interpreter against another's C." if jit else
              " Every solver evaluates the problem's functions in CasADi's interpreter (`problem.jit` off or no gcc).")
     if "ipopt_warm" in set(df["solver"]):
         text += (f" Warm IPOPT starts from the Procedure's primary warm start and, on {n_d} of {len(bank_problems)} "
                  "problems, from the multipliers of the previous step's IPOPT solve too (shifted like the inputs; "
                  "IPOPT's warm_start_init_point); on the others (a run's first step, a step after a fallback) "
                  "there is no previous solve to take them from and it starts primal-only.")
+    if {"fatrop_warm", "fatrop_multi10"} & set(df["solver"]):
+        text += (" FATROP solves the stage-wise (multiple-shooting) form of the same problem "
+                 "(neuroplan/problems/stagewise.py: the same rows and residuals, the states as variables, the RK4 "
+                 "steps as equalities; its stage structure detected by CasADi), with IPOPT's tolerance and iteration "
+                 "limit; it starts from the states the warm start's inputs roll out (primal only: CasADi's FATROP "
+                 "interface takes no multipliers), fatrop_multi10 from 10 random inputs like ipopt_multi10, and its "
+                 "inputs and multipliers are judged on the single-shooting problem like every other solver's.")
     return text
 
 
@@ -222,8 +229,8 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
         scaling = False
     if scaling:
         per = 3 if quick else 8
-        raw = run_scaling(bank, per, Ks=(10, 20) if quick else (10, 20, 40), Ms=(5, 10) if quick else (5, 10, 20), log=log,
-                          settings=settings_d)
+        raw = run_scaling(bank, per, Ks=(10, 20) if quick else (10, 20, 40, 80), Ms=(5, 10) if quick else (5, 10, 20, 40),
+                          log=log, settings=settings_d)
         raw.to_csv(out / "scaling_raw.csv", index=False)
         tab = scaling_table(raw)
         e2e = end_to_end(log=log, settings=settings_d) if not quick else pd.DataFrame()
@@ -231,10 +238,13 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
         if len(e2e):
             e2e.to_csv(out / "end_to_end.csv", index=False)
         plot_scaling(tab, out / "scaling.png")
-        text += ["", "## Scaling (CNO)", "", _fmt_table(tab), ""]
+        text += ["", "## Scaling (CNO)", "", "CNO at M = 10 against K, at K = 20 against M; fatrop_warm (one "
+                 "local solve, M = 1) against K beside it; the gap against the best of CNO, ipopt_warm, fatrop_warm "
+                 "and fatrop_multi10 on each problem.", "", _fmt_table(tab), ""]
         for veh in dict.fromkeys(tab["vehicle"]):
-            text.append(f"- {veh}: time ~ K^{growth_exponent(tab, veh, 'K'):.2f} (M = 10), "
-                        f"~ M^{growth_exponent(tab, veh, 'M'):.2f} (K = 20)")
+            text.append(f"- {veh}: CNO time ~ K^{growth_exponent(tab, veh, 'K'):.2f} (M = 10), "
+                        f"~ M^{growth_exponent(tab, veh, 'M'):.2f} (K = 20); fatrop_warm ~ "
+                        f"K^{growth_exponent(tab, veh, 'K', 'fatrop_warm'):.2f}")
         if len(e2e):
             text += ["", "## End-to-end NDP runs", "", _fmt_table(e2e)]
         print("\n".join(text[text.index("## Scaling (CNO)"):]))

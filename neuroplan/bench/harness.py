@@ -46,7 +46,7 @@ import pandas as pd
 from ..config import ConfigError, vehicle_from_resolved
 from .bank import Bank, primary_start
 
-SOLVERS = ("cno", "ipopt_warm", "ipopt_multi10", "slsqp_warm")
+SOLVERS = ("cno", "ipopt_warm", "ipopt_multi10", "slsqp_warm", "fatrop_warm", "fatrop_multi10")
 
 
 #: bench.csv (SPEC §9, revision 2)
@@ -235,7 +235,55 @@ def solve_slsqp(P, res, cache, pvec, warm, rng, maxiter: int = 200, duals=None) 
     return Solved(cache[key].run(primary_start(warm), pvec))
 
 
-SOLVE = {"cno": solve_cno, "ipopt_warm": solve_ipopt_warm, "ipopt_multi10": solve_ipopt_multi, "slsqp_warm": solve_slsqp}
+class BenchFatrop:
+    """FATROP on the stage-wise form (:class:`~neuroplan.problems.stagewise.StagewiseProblem`)
+    of one HorizonProblem: started from the states that the inputs x0 roll out (primal only:
+    CasADi's FATROP interface takes no multipliers), with IPOPT's options where FATROP has
+    them (``ipopt.tol``, ``ipopt.max_iter``; FATROP's tol is, like IPOPT's, on its scaled KKT
+    error), the inequalities aimed at g <= -neuro.margin like IPOPT's and CNO's, and the
+    problem's functions compiled like every solver's (``problem.jit``); the returned inputs
+    and the path rows' multipliers are those of the single-shooting problem, judged like
+    every other solver's."""
+
+    def __init__(self, P, res: dict):
+        from ..problems.stagewise import FATROP_OPTS, StagewiseProblem
+        self.sw = StagewiseProblem(P)
+        opts = {**FATROP_OPTS, "fatrop.tol": float(res["ipopt"]["tol"]), "fatrop.max_iter": int(res["ipopt"]["max_iter"])}
+        self.solver = self.sw.nlpsol("fatrop", "fatrop", opts)
+        self.margin = float(res["neuro"]["margin"])
+
+    def run(self, x0: np.ndarray, pvec: np.ndarray) -> Solved:
+        sw = self.sw
+        sol = self.solver(x0=sw.lift(x0, pvec), p=np.asarray(pvec, float), **sw.bounds(pvec, self.margin))
+        w = np.asarray(sol["x"].full(), float).ravel()
+        lam, mu = sw.ss_multipliers(np.asarray(sol["lam_g"].full(), float).ravel())
+        return Solved(sw.inputs(w), lam, mu)
+
+
+def _fatrop(P, res, cache) -> BenchFatrop:
+    if "fatrop" not in cache:
+        cache["fatrop"] = BenchFatrop(P, res)
+    return cache["fatrop"]
+
+
+def solve_fatrop_warm(P, res, cache, pvec, warm, rng, duals=None) -> Solved:
+    """FATROP from the primary warm start (its rolled-out states)."""
+    return _fatrop(P, res, cache).run(primary_start(warm), pvec)
+
+
+def solve_fatrop_multi(P, res, cache, pvec, warm, rng, n_starts: int = MULTISTARTS, duals=None) -> Solved:
+    """FATROP from ``n_starts`` random inputs (uniform in Omega, rolled out), like ``ipopt_multi10``;
+    the best feasible result (else the least violated)."""
+    fa = _fatrop(P, res, cache)
+    runs = [fa.run(rng.uniform(-1.0, 1.0, P.n), pvec) for _ in range(n_starts)]
+    from ..solvers.ipopt import best_candidate
+    X = np.array([r.x if np.all(np.isfinite(r.x)) else np.zeros(P.n) for r in runs])
+    ib = best_candidate(P, X, pvec, float(res["cno"]["feas_tol"]))[0]
+    return Solved(X[ib], runs[ib].lam, runs[ib].mu)
+
+
+SOLVE = {"cno": solve_cno, "ipopt_warm": solve_ipopt_warm, "ipopt_multi10": solve_ipopt_multi, "slsqp_warm": solve_slsqp,
+         "fatrop_warm": solve_fatrop_warm, "fatrop_multi10": solve_fatrop_multi}
 
 
 def _rng(i: int, solver: str) -> np.random.Generator:

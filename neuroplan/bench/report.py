@@ -1,4 +1,4 @@
-"""Bench reports: per-solver summaries, the goals of issue 14, the time-against-gap figure.
+"""Bench reports: per-solver summaries, the goals of issues 14 and 17, the time-against-gap figure.
 
 Every judgement here uses the columns of bench.csv (SPEC §9 rev. 2) and works for any
 subset of solvers: a goal that needs a solver that did not run is not evaluated (and
@@ -63,13 +63,15 @@ def beats_warm_ipopt(df: pd.DataFrame) -> dict[str, list[str]]:
 
 
 def goals(df: pd.DataFrame) -> list[tuple[str, bool, str]]:
-    """The goals of issue 14, each as (goal, met, measured), for whichever solvers ran:
+    """The goals of issues 14 and 17, each as (goal, met, measured), for whichever solvers ran:
 
     * per vehicle, CNO's point has violation <= 1e-6 and KKT residual <= 1e-6 on >= 95% of
       the problems;
     * CNO within 1e-3 (fair gap) of the best on >= 99% of the problems;
     * per vehicle, CNO's median solve time <= warm IPOPT's median, and CNO's p95 <= 2x warm
       IPOPT's p95;
+    * per vehicle (issue 17), CNO's median <= fatrop_multi10's, with CNO's median set against
+      every local solver's, ratio by ratio;
     * informational (always met): on how many problems, and which, any solver beats warm
       IPOPT by more than 1e-3 (:func:`beats_warm_ipopt`).
     """
@@ -102,6 +104,19 @@ def goals(df: pd.DataFrame) -> list[tuple[str, bool, str]]:
             res.append((f"{veh}: CNO p95 <= 2 x warm IPOPT p95", r_p95 <= 2.0,
                         f"{np.percentile(ct, 95) * 1e3:.0f} ms against {np.percentile(it, 95) * 1e3:.0f} ms "
                         f"(ratio {r_p95:.2f})"))
+    if {"cno", "fatrop_multi10"} <= solvers:
+        for veh in vehicles:
+            g = df[df.vehicle == veh]
+            med = {s: float(np.median(g[g.solver == s]["solve_time_s"])) for s in SOLVERS
+                   if s in solvers and (g.solver == s).any()}
+            if "cno" not in med or "fatrop_multi10" not in med:
+                continue
+            ratios = ", ".join(f"{s} {med['cno'] / med[s]:.2f}" for s in ("fatrop_warm", "fatrop_multi10", "ipopt_warm",
+                                                                           "ipopt_multi10") if s in med)
+            r = med["cno"] / med["fatrop_multi10"]
+            res.append((f"{veh}: CNO median <= fatrop_multi10 median (ten models against ten local solves)", r <= 1.0,
+                        f"{med['cno'] * 1e3:.0f} ms against {med['fatrop_multi10'] * 1e3:.0f} ms; CNO's median over "
+                        f"each solver's: {ratios}"))
     if "ipopt_warm" in solvers and len(solvers) > 1:
         beat = beats_warm_ipopt(df)
         detail = "; ".join(f"{p} ({', '.join(v)})" for p, v in beat.items()) or "none"
@@ -116,7 +131,7 @@ def plot_bench(df: pd.DataFrame, path: Path, title: str = "") -> None:
     import matplotlib.pyplot as plt
     vehicles = list(dict.fromkeys(df["vehicle"]))
     fig, axes = plt.subplots(1, max(len(vehicles), 1), figsize=(6 * max(len(vehicles), 1), 4.5), squeeze=False)
-    colours = dict(zip(SOLVERS, ["tab:red", "tab:blue", "tab:green", "tab:orange"], strict=True))
+    colours = dict(zip(SOLVERS, ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown"], strict=True))
     for ax, veh in zip(axes[0], vehicles, strict=False):
         g = df[df.vehicle == veh]
         for s in SOLVERS:

@@ -1,4 +1,4 @@
-"""How cost grows: CNO against the horizon length K and the population M, and end-to-end runs."""
+"""How cost grows: CNO (and FATROP beside it) against the horizon length K and the population M, and end-to-end runs."""
 
 from __future__ import annotations
 
@@ -14,6 +14,11 @@ from .bank import Bank, _resolved_case
 from .harness import GAP_FLOOR, SOLVE, _n_facets, _Problems, _rng, apply_settings, judge, solve_cno
 from .report import GAP_TOL
 
+#: the reference solves of the scaling study, whose best feasible objective the gap is taken
+#: against (fatrop_multi10 rather than ipopt_multi10: the same ten random starts, at K = 80 in
+#: a fraction of the time); fatrop_warm's times are recorded beside CNO's
+REFERENCES = ("ipopt_warm", "fatrop_warm", "fatrop_multi10")
+
 
 def _resize_warm(warm: np.ndarray, n_old: int, n_new: int) -> np.ndarray:
     if n_new <= n_old:
@@ -21,11 +26,12 @@ def _resize_warm(warm: np.ndarray, n_old: int, n_new: int) -> np.ndarray:
     return np.hstack([warm, np.zeros((warm.shape[0], n_new - n_old))])
 
 
-def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), log=print,
+def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40, 80), Ms=(5, 10, 20, 40), log=print,
                 settings: dict | None = None) -> pd.DataFrame:
     """CNO time and gap against K (M = 10) and M (K = 20) on navigation problems of the main
-    set of the bank. The reference IPOPT solves start primal-only (the recorded multipliers
-    are those of K = 20), and the gap is the bench's: (J - J_best) / max(|J_best|, 1)."""
+    set of the bank, and fatrop_warm's time against K (rows with solver 'fatrop_warm', M = 1).
+    The reference solves (:data:`REFERENCES`) start primal-only (the recorded multipliers are
+    those of K = 20), and the gap is the bench's: (J - J_best) / max(|J_best|, 1)."""
     from ..vehicles import make_vehicle
     store = _Problems()
     rows = []
@@ -54,18 +60,24 @@ def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), l
                 with np.errstate(all="ignore"):
                     x = solve_cno(P, res, cache, bp.pvec, warm, _rng(j, "cno"), M).x
                 results[("cno", M)] = (x, time.perf_counter() - t0)
-            for s in ("ipopt_warm", "ipopt_multi10"):
+            for s in REFERENCES:
+                if s == "fatrop_warm" and (s, 1) not in cache:  # its first solve loads the compiled functions
+                    with np.errstate(all="ignore"):
+                        SOLVE[s](P, res, cache, bp.pvec, warm, _rng(j, s))
+                    cache[(s, 1)] = True
+                t0 = time.perf_counter()
                 with np.errstate(all="ignore"):
-                    results[(s, 0)] = (SOLVE[s](P, res, cache, bp.pvec, warm, _rng(j, s)).x, 0.0)
+                    x = SOLVE[s](P, res, cache, bp.pvec, warm, _rng(j, s)).x
+                results[(s, 1 if s == "fatrop_warm" else 0)] = (x, time.perf_counter() - t0)
             feas_tol = float(res["cno"]["feas_tol"])
             J = {k: judge(P, v[0], bp.pvec, feas_tol) for k, v in results.items()}
             best = min([float(j[0][0]) for j in J.values() if j[1][0]], default=float("nan"))
             for (s, M), (_x, dt) in results.items():
-                if s != "cno":
+                if s not in ("cno", "fatrop_warm"):
                     continue
                 Jv, ok = J[(s, M)]
                 gap = (float(Jv[0]) - best) / max(abs(best), GAP_FLOOR) if ok[0] and math.isfinite(best) else float("nan")
-                rows.append({"vehicle": bp.vehicle, "problem": bp.problem, "K": K, "M": M, "n": P.n,
+                rows.append({"vehicle": bp.vehicle, "problem": bp.problem, "solver": s, "K": K, "M": M, "n": P.n,
                              "solve_time_s": dt, "gap": gap, "feasible": bool(ok[0])})
         if log is not None:
             log(f"scaling: K = {K} done")
@@ -74,9 +86,11 @@ def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40), Ms=(5, 10, 20), l
 
 def scaling_table(raw: pd.DataFrame) -> pd.DataFrame:
     out = []
-    for (veh, K, M), g in raw.groupby(["vehicle", "K", "M"]):
+    if "solver" not in raw:
+        raw = raw.assign(solver="cno")
+    for (veh, solver, K, M), g in raw.groupby(["vehicle", "solver", "K", "M"], sort=True):
         gap = g["gap"].to_numpy()
-        out.append({"vehicle": veh, "K": K, "M": M, "n": int(g["n"].iloc[0]), "problems": len(g),
+        out.append({"vehicle": veh, "solver": solver, "K": K, "M": M, "n": int(g["n"].iloc[0]), "problems": len(g),
                     "median_s": float(g["solve_time_s"].median()), "p95_s": float(np.percentile(g["solve_time_s"], 95)),
                     "feasible": float(g["feasible"].mean()),
                     "within_1e-3": float(np.mean(np.nan_to_num(gap, nan=np.inf) <= GAP_TOL)),
@@ -112,14 +126,23 @@ def plot_scaling(tab: pd.DataFrame, path: Path) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    if "solver" not in tab:
+        tab = tab.assign(solver="cno")
+    fat = tab[tab.solver == "fatrop_warm"]
+    tab = tab[tab.solver == "cno"]
     for (veh, g), col in zip(tab.groupby("vehicle"), ("tab:blue", "tab:green", "tab:purple", "tab:brown"), strict=False):
         gk = g[g.M == 10].sort_values("K")
-        axes[0].plot(gk["K"], gk["median_s"], "o-", color=col, label=f"{veh} median")
-        axes[0].plot(gk["K"], gk["p95_s"], "o--", color=col, alpha=0.5, label=f"{veh} p95")
+        axes[0].plot(gk["K"], gk["median_s"], "o-", color=col, label=f"{veh} CNO median")
+        axes[0].plot(gk["K"], gk["p95_s"], "o--", color=col, alpha=0.5, label=f"{veh} CNO p95")
+        gf = fat[fat.vehicle == veh].sort_values("K")
+        if len(gf):
+            axes[0].plot(gf["K"], gf["median_s"], "s:", color=col, alpha=0.8, label=f"{veh} fatrop_warm median")
         gm = g[g.K == 20].sort_values("M")
         axes[1].plot(gm["M"], gm["median_s"], "o-", color=col, label=f"{veh} median")
         axes[1].plot(gm["M"], gm["p95_s"], "o--", color=col, alpha=0.5, label=f"{veh} p95")
-    for ax, xl, xs in ((axes[0], "horizon length K (M = 10)", (10, 20, 40)), (axes[1], "population M (K = 20)", (5, 10, 20))):
+    Ks = sorted(set(tab.K[tab.M == 10])) or [10, 20, 40]
+    Ms = sorted(set(tab.M[tab.K == 20])) or [5, 10, 20]
+    for ax, xl, xs in ((axes[0], "horizon length K (M = 10)", Ks), (axes[1], "population M (K = 20)", Ms)):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xticks(xs)
@@ -129,18 +152,22 @@ def plot_scaling(tab: pd.DataFrame, path: Path) -> None:
         ax.yaxis.set_minor_locator(NullLocator())
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.set_xlabel(xl)
-        ax.set_ylabel("CNO solve time [s]")
+        ax.set_ylabel("solve time [s]")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("CNO cost against horizon length and population")
+    fig.suptitle("CNO cost against horizon length and population (FATROP, warm, beside it)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def growth_exponent(tab: pd.DataFrame, vehicle: str, axis: str) -> float:
-    """Least-squares slope of log(median time) against log(K) or log(M)."""
-    g = tab[(tab.vehicle == vehicle) & ((tab.M == 10) if axis == "K" else (tab.K == 20))].sort_values(axis)
+def growth_exponent(tab: pd.DataFrame, vehicle: str, axis: str, solver: str = "cno") -> float:
+    """Least-squares slope of log(median time) against log(K) (CNO at M = 10, FATROP's one
+    solve) or log(M) (K = 20)."""
+    if "solver" in tab:
+        tab = tab[tab.solver == solver]
+    M_k = 10 if solver == "cno" else 1
+    g = tab[(tab.vehicle == vehicle) & ((tab.M == M_k) if axis == "K" else (tab.K == 20))].sort_values(axis)
     if len(g) < 2:
         return float("nan")
     return float(np.polyfit(np.log(g[axis].to_numpy(float)), np.log(g["median_s"].to_numpy()), 1)[0])

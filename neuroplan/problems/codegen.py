@@ -99,10 +99,12 @@ def _library(name: str, units: list[tuple[str, bytes, tuple[str, ...]]]) -> Path
     return so
 
 
-def _source(fn: ca.Function) -> bytes:
-    """CasADi's generated C of one function (its own translation unit)."""
+def _source(fn: ca.Function, comments: bool = True) -> bytes:
+    """CasADi's generated C of one function (its own translation unit); ``comments`` False
+    leaves out CasADi's comment per operation (a quarter of the stage-wise functions' source;
+    the single-shooting functions keep them, so their cached libraries stay valid)."""
     with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False, "verbose": bool(comments)})
         cg.add(fn)
         cg.generate(tmp + os.sep)
         return Path(tmp, f"{fn.name()}.c").read_bytes()
@@ -131,7 +133,7 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
 
 
 def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict,
-                    flags: tuple[str, ...] = FAST_FLAGS) -> ca.Function:
+                    flags: tuple[str, ...] = FAST_FLAGS, comments: bool = True) -> ca.Function:
     """``ca.nlpsol(name, plugin, nlp, opts)`` whose functions are compiled C, cached on disk.
 
     The solver evaluates the functions it is built with (for IPOPT: f, g, grad f, the
@@ -146,7 +148,7 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict,
     oracle = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
     units = []
     for fn in [oracle] + [ref.get_function(k) for k in ref.get_function()]:
-        src = _source(fn)
+        src = _source(fn, comments)
         fl = _flags_for(f"{name} ({fn.name()})", len(src), flags)
         if fl is None:
             return ref

@@ -153,103 +153,123 @@ class HorizonProblem:
                                [0.0 if data.v_ref is None else float(data.v_ref), float(data.kappa),
                                 float(data.f_rhs is not None), float(data.v_ref is not None)]])
 
-    # ------------------------------------------------------------------ symbolic
-    def _build(self) -> None:
-        V, K, m, nx, nv = self.vehicle, self.K, self.m, self.nx, self.nv
-        c = self.cfg
-        C, F = self.max_cells, self.max_facets
-        x = ca.SX.sym("x", self.n)
-        p = ca.SX.sym("p", self.n_param)
-        z0 = p[0:nx]
-        tgt = p[nx:nx + 3]
-        o = nx + 3
-        A = ca.reshape(p[o:o + C * F * 2], 2, C * F).T  # row-major (C*F, 2)
-        o += C * F * 2
-        bb = p[o:o + C * F]
-        o += C * F
-        n_c, f_scale = p[o], p[o + 1]
-        o += 2
-        x_prev = p[o:o + m]
-        o += m
-        f_mask = p[o:o + C]
-        o += C
-        f_rhs, anchor, v_ref, kappa_v = p[o], p[o + 1:o + 3], p[o + 3], p[o + 4]
-        on_f, on_v = p[o + 5], p[o + 6]
-
-        tau_max = V.tau_max
-        s = V.nu_scale
-        Q, R, P, xi = c["Q"], c["R"], c["P"], c["xi"]
-        h = V.h
-        bm = float(c["bound_margin"])
-        S_rate = float(c["S_terminal"] if self.kind == "terminal" else c["S"])
-
-        z = [z0[i] for i in range(nx)]
-        res = []  # Gauss-Newton residuals
-        g_vel, g_obs = [], []
-        zs = [ca.vertcat(*z)]
+    def _setup(self) -> None:
+        """The constants of the problem's rows and residuals (shared by the single-shooting
+        functions here and the stage-wise form of :mod:`neuroplan.problems.stagewise`)."""
+        V, c = self.vehicle, self.cfg
+        self.h = V.h
+        self.bm = float(c["bound_margin"])
+        self.S_rate = float(c["S_terminal"] if self.kind == "terminal" else c["S"])
         # unactuated velocities (ASV sway) peak between the nodes: their own back-off
         bmu = float(c["bound_margin_unactuated"])
-        margin_j = [bm if j in V.tracked else bmu for j in range(nv)]
+        self.margin_j = [self.bm if j in V.tracked else bmu for j in range(self.nv)]
         mid_mode = str(c["midpoint_bounds"])
         if mid_mode not in ("none", "unactuated", "all"):
             raise ValueError(f"problem.midpoint_bounds must be none, unactuated or all, got {mid_mode!r}")
-        mid_j = [j for j in range(nv) if mid_mode == "all" or (mid_mode == "unactuated" and j not in V.tracked)]
-        mid = bool(mid_j)
+        self.mid_j = [j for j in range(self.nv) if mid_mode == "all" or (mid_mode == "unactuated" and j not in V.tracked)]
         # (4e) for a velocity whose rest value lies on one of its bounds (the ASV's surge,
         # u >= 0): an equality u_K = 0 met to a tolerance lands on either side of the bound,
         # so it is written one-sided instead: the bound row at K stays and the rest becomes
         # u_K / s <= rest_band (the Procedure's rest test allows twice the feasibility tolerance)
-        on_bound = tuple(j for j in V.rest_equal if V.nu_min[j] == 0.0 or V.nu_max[j] == 0.0)
-        rest_eq = tuple(j for j in V.rest_equal if j not in on_bound)
-        band = float(c["rest_band"])
-        for k in range(K):
-            tau = [x[k * m + j] * tau_max[j] for j in range(m)]
-            z_prev = list(z)
-            z, z_mid = _rk4_full_and_half(V, z_prev, tau, h, mid)
-            zs.append(ca.vertcat(*z))
-            if mid:
-                # (4c) between the nodes (SPEC §3 rev. 2): an unactuated velocity (the ASV's
-                # sway) is smooth across the nodes and peaks between them by ~|v''| h^2 / 8
-                # (up to ~1% of its scale), so the midpoint of every sub-step, by an RK4 step
-                # of h/2 from node k, is constrained like the nodes
-                # (not at a zero bound: there the auxiliary control's turns in place dip below
-                # it between the nodes by ~2e-5 m/s through the m22 v r coupling of the ASV's
-                # surge, so the extended backup would not be a feasible point)
-                # an actuated velocity's midpoint rows keep half the nodes' margin (see the
-                # module docstring: its excursions go on past the midpoint)
-                for j in mid_j:
-                    bmid = 0.5 * margin_j[j] if j in V.tracked else 0.0
-                    if V.nu_max[j] != 0.0:
-                        g_vel.append((z_mid[3 + j] - V.nu_max[j]) / s[j] + bmid)
-                    if V.nu_min[j] != 0.0:
-                        g_vel.append((V.nu_min[j] - z_mid[3 + j]) / s[j] + bmid)
-            px, py, psi = z[0], z[1], z[2]
-            nu = z[3:]
-            res += [math.sqrt(h * Q) * (px - tgt[0]), math.sqrt(h * Q) * (py - tgt[1])]
-            res += [math.sqrt(h * R) * nu[j] / s[j] for j in range(nv)]
-            res += [math.sqrt(h * P) * x[k * m + j] for j in range(m)]
-            if S_rate > 0:
-                # input rate h ||x_k - x_{k-1}||^2_S, x_{-1} the input executed last (SPEC §3, revision 2)
-                res += [math.sqrt(h * S_rate) * (x[k * m + j] - (x_prev[j] if k == 0 else x[(k - 1) * m + j]))
-                        for j in range(m)]
-            if self.kind == "terminal":
-                qp = math.sqrt(h * c["q_psi"])
-                res += [qp * (ca.cos(psi) - ca.cos(tgt[2])), qp * (ca.sin(psi) - ca.sin(tgt[2]))]
-            for j in range(nv):
-                if k == K - 1 and j in rest_eq:
-                    continue  # nu_Kj = 0 is an equality of (4e): its bound rows are redundant
-                # (4c) with a back-off of bound_margin (relative to s_j) so that a candidate
-                # accepted at the CNO feasibility tolerance still keeps the true bounds
-                # (a zero bound, such as the ASV's u >= 0, is not backed off: rest stays feasible)
-                bu = margin_j[j] if V.nu_max[j] != 0 else 0.0
-                bl = margin_j[j] if V.nu_min[j] != 0 else 0.0
-                g_vel += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
-            g_obs.append(self._G(px, py, A, bb, n_c) / c["obstacle_scale"])
+        self.on_bound = tuple(j for j in V.rest_equal if V.nu_min[j] == 0.0 or V.nu_max[j] == 0.0)
+        self.rest_eq = tuple(j for j in V.rest_equal if j not in self.on_bound)
+        self.band = float(c["rest_band"])
+
+    def _unpack(self, p) -> dict:
+        """The parameter vector's parts, as symbols (the layout of :meth:`pack`)."""
+        nx, m = self.nx, self.m
+        C, F = self.max_cells, self.max_facets
+        q = {"z0": p[0:nx], "tgt": p[nx:nx + 3]}
+        o = nx + 3
+        q["A"] = ca.reshape(p[o:o + C * F * 2], 2, C * F).T  # row-major (C*F, 2)
+        o += C * F * 2
+        q["b"] = p[o:o + C * F]
+        o += C * F
+        q["n_c"], q["f_scale"] = p[o], p[o + 1]
+        o += 2
+        q["x_prev"] = p[o:o + m]
+        o += m
+        q["f_mask"] = p[o:o + C]
+        o += C
+        q["f_rhs"], q["anchor"], q["v_ref"], q["kappa"] = p[o], p[o + 1:o + 3], p[o + 3], p[o + 4]
+        q["on_f"], q["on_v"] = p[o + 5], p[o + 6]
+        return q
+
+    def _mid_rows(self, z_mid) -> list:
+        """(4c) at the midpoint of a sub-step, from the state z_mid there (a list of components)."""
+        # an unactuated velocity (the ASV's sway) is smooth across the nodes and peaks between
+        # them by ~|v''| h^2 / 8 (up to ~1% of its scale), so the midpoint of every sub-step, by
+        # an RK4 step of h/2 from node k, is constrained like the nodes (not at a zero bound:
+        # there the auxiliary control's turns in place dip below it between the nodes by
+        # ~2e-5 m/s through the m22 v r coupling of the ASV's surge, so the extended backup
+        # would not be a feasible point); an actuated velocity's midpoint rows keep half the
+        # nodes' margin (see the module docstring: its excursions go on past the midpoint)
+        V, s = self.vehicle, self.vehicle.nu_scale
+        rows = []
+        for j in self.mid_j:
+            bmid = 0.5 * self.margin_j[j] if j in V.tracked else 0.0
+            if V.nu_max[j] != 0.0:
+                rows.append((z_mid[3 + j] - V.nu_max[j]) / s[j] + bmid)
+            if V.nu_min[j] != 0.0:
+                rows.append((V.nu_min[j] - z_mid[3 + j]) / s[j] + bmid)
+        return rows
+
+    def _node_residuals(self, z, tgt) -> list:
+        """J's position and velocity residuals at a node k = 1..K (weight h)."""
+        V, c, h = self.vehicle, self.cfg, self.h
+        Q, R = c["Q"], c["R"]
+        s = V.nu_scale
+        px, py = z[0], z[1]
+        nu = z[3:]
+        res = [math.sqrt(h * Q) * (px - tgt[0]), math.sqrt(h * Q) * (py - tgt[1])]
+        return res + [math.sqrt(h * R) * nu[j] / s[j] for j in range(self.nv)]
+
+    def _input_residuals(self, xk: list, xkm1: list) -> list:
+        """J's input and input-rate residuals of the inputs x_k after x_{k-1} (normalised)."""
+        h, m = self.h, self.m
+        res = [math.sqrt(h * self.cfg["P"]) * xk[j] for j in range(m)]
+        if self.S_rate > 0:
+            # input rate h ||x_k - x_{k-1}||^2_S, x_{-1} the input executed last (SPEC §3, revision 2)
+            res += [math.sqrt(h * self.S_rate) * (xk[j] - xkm1[j]) for j in range(m)]
+        return res
+
+    def _heading_residuals(self, psi, tgt, weight: float) -> list:
+        """Problem (5)'s heading residuals, 2(1 - cos(psi - psi_d)) written as a sum of squares."""
+        qp = math.sqrt(weight * self.cfg["q_psi"])
+        return [qp * (ca.cos(psi) - ca.cos(tgt[2])), qp * (ca.sin(psi) - ca.sin(tgt[2]))]
+
+    def _node_rows(self, z, last: bool) -> list:
+        """(4c) at a node k = 1..K (``last``: k = K, where (4e)'s equalities imply the rows of
+        their velocities, which are left out)."""
+        V, s = self.vehicle, self.vehicle.nu_scale
+        nu = z[3:]
+        rows = []
+        for j in range(self.nv):
+            if last and j in self.rest_eq:
+                continue  # nu_Kj = 0 is an equality of (4e): its bound rows are redundant
+            # (4c) with a back-off of bound_margin (relative to s_j) so that a candidate
+            # accepted at the CNO feasibility tolerance still keeps the true bounds
+            # (a zero bound, such as the ASV's u >= 0, is not backed off: rest stays feasible)
+            bu = self.margin_j[j] if V.nu_max[j] != 0 else 0.0
+            bl = self.margin_j[j] if V.nu_min[j] != 0 else 0.0
+            rows += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
+        return rows
+
+    def _obstacle_row(self, z, q):
+        """(4d) at a node: G(p_k) / obstacle_scale."""
+        return self._G(z[0], z[1], q["A"], q["b"], q["n_c"]) / self.cfg["obstacle_scale"]
+
+    def _terminal(self, z, q) -> tuple:
+        """At node K: J's terminal residuals and f_rest, and the rows of (4e), (4f), (4g):
+        (res, f_rest, g_term, h_eq, g_f, g_v)."""
+        V, c = self.vehicle, self.cfg
+        s = V.nu_scale
+        tgt = q["tgt"]
+        xi, Q = c["xi"], c["Q"]
         pxK, pyK, psiK = z[0], z[1], z[2]
-        res += [math.sqrt(xi * Q) * (pxK - tgt[0]), math.sqrt(xi * Q) * (pyK - tgt[1])]
+        res = [math.sqrt(xi * Q) * (pxK - tgt[0]), math.sqrt(xi * Q) * (pyK - tgt[1])]
         if self.kind == "terminal":
-            qp = math.sqrt(xi * c["q_psi"])
-            res += [qp * (ca.cos(psiK) - ca.cos(tgt[2])), qp * (ca.sin(psiK) - ca.sin(tgt[2]))]
+            res += self._heading_residuals(psiK, tgt, xi)
             f_rest = ca.SX(0)
         else:
             # heading part of the navigation function: xi_h (sqrt(|d|^2 + eps^2) - d.[cos, sin])
@@ -259,15 +279,51 @@ class HorizonProblem:
         for j, tol in V.terminal_tol:
             # (4e) |nu_Kj| <= tol (exact at node K: the margin of the solvers keeps it)
             g_term += [(z[3 + j] - tol) / s[j], (-z[3 + j] - tol) / s[j]]
-        for j in on_bound:
+        band = self.band
+        for j in self.on_bound:
             g_term.append((z[3 + j] / s[j] - band) if V.nu_min[j] == 0.0 else (-z[3 + j] / s[j] - band))
-        h_eq = [z[3 + j] / s[j] for j in rest_eq]
+        h_eq = [z[3 + j] / s[j] for j in self.rest_eq]
         # (4f) the plan's end sees the anchor: p_K in a cell that contains it (smooth like (4d),
         # over the cells of f_mask), relative to f_rhs (0, or the extended backup's own value)
         # (switched off by a 0 flag: the constant -1)
-        g_f = on_f * (self._G(pxK, pyK, A, bb, ca.sum1(f_mask), mask=f_mask) - f_rhs) / c["obstacle_scale"] - (1 - on_f)
+        on_f, on_v = q["on_f"], q["on_v"]
+        g_f = on_f * (self._G(pxK, pyK, q["A"], q["b"], ca.sum1(q["f_mask"]), mask=q["f_mask"]) - q["f_rhs"]) \
+            / c["obstacle_scale"] - (1 - on_f)
         # (4g) progress: smooth V at the plan's end no worse than the extended backup's
-        g_v = on_v * (self._V(pxK, pyK, psiK, anchor, tgt, kappa_v, c["eps_h"]) - v_ref) / c["obstacle_scale"] - (1 - on_v)
+        g_v = on_v * (self._V(pxK, pyK, psiK, q["anchor"], tgt, q["kappa"], c["eps_h"]) - q["v_ref"]) \
+            / c["obstacle_scale"] - (1 - on_v)
+        return res, f_rest, g_term, h_eq, g_f, g_v
+
+    # ------------------------------------------------------------------ symbolic
+    def _build(self) -> None:
+        V, K, m, nx = self.vehicle, self.K, self.m, self.nx
+        self._setup()
+        x = ca.SX.sym("x", self.n)
+        p = ca.SX.sym("p", self.n_param)
+        q = self._unpack(p)
+        f_scale = q["f_scale"]
+        tau_max = V.tau_max
+        mid = bool(self.mid_j)
+        z = [q["z0"][i] for i in range(nx)]
+        res = []  # Gauss-Newton residuals
+        g_vel, g_obs = [], []
+        zs = [ca.vertcat(*z)]
+        x_prev = [q["x_prev"][j] for j in range(m)]
+        for k in range(K):
+            xk = [x[k * m + j] for j in range(m)]
+            tau = [xk[j] * tau_max[j] for j in range(m)]
+            z, z_mid = _rk4_full_and_half(V, z, tau, self.h, mid)
+            zs.append(ca.vertcat(*z))
+            if mid:
+                g_vel += self._mid_rows(z_mid)  # (4c) between the nodes (SPEC §3 rev. 2)
+            res += self._node_residuals(z, q["tgt"]) + self._input_residuals(xk, x_prev)
+            if self.kind == "terminal":
+                res += self._heading_residuals(z[2], q["tgt"], self.h)
+            g_vel += self._node_rows(z, k == K - 1)
+            g_obs.append(self._obstacle_row(z, q))
+            x_prev = xk
+        res_K, f_rest, g_term, h_eq, g_f, g_v = self._terminal(z, q)
+        res += res_K
 
         r = ca.vertcat(*res)
         f_raw = ca.sumsqr(r) + f_rest
