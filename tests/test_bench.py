@@ -404,3 +404,16 @@ def test_scaling_rows_for_cno_and_fatrop(tiny_bank):
     for solver in ("cno", "fatrop_warm"):
         assert np.isfinite(scaling.growth_exponent(tab, "uwv", "K", solver))
     assert np.isfinite(scaling.growth_exponent(tab, "uwv", "M"))
+
+
+def test_codegen_table_keeps_the_largest_source_per_vehicle_horizon_and_family():
+    from neuroplan.bench import scaling
+    rows = [{"vehicle": "uwv", "K": 20, "kind": "navigate", "family": scaling._family(o), "function": f, "bytes": b}
+            for o, f, b in [("problem", "derivs", 4_000_000), ("problem", "fgh", 200_000), ("ipopt", "nlp_hess_l", 5_000_000),
+                            ("ipopt_warm", "nlp_jac_g", 6_000_000), ("fatrop", "nlp_hess_l", 900_000)]]
+    tab = scaling.codegen_table(rows)
+    assert tab.to_dict("records") == [
+        {"vehicle": "uwv", "K": 20, "family": "cno", "largest": "derivs", "MB": 4.0},
+        {"vehicle": "uwv", "K": 20, "family": "fatrop", "largest": "nlp_hess_l", "MB": 0.9},
+        {"vehicle": "uwv", "K": 20, "family": "ipopt", "largest": "nlp_jac_g", "MB": 6.0}]
+    assert scaling.codegen_table([]).empty

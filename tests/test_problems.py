@@ -152,8 +152,12 @@ def test_compiled_nlpsol_gives_the_interpreted_solve(tmp_path, monkeypatch):
            "g": ca.vertcat(x[0] * x[1] - p[1], ca.sumsqr(x) - 2.0)}
     opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10}
     ref = ca.nlpsol("toy", "ipopt", nlp, opts)
+    from neuroplan.problems import codegen
+    n0 = len(codegen.GENERATED)
     fast = compiled_nlpsol("toy", "ipopt", nlp, opts)
     assert list(tmp_path.glob("nlpsol-ipopt-*.so")), "nothing compiled"
+    made = {f: b for owner, f, b in codegen.GENERATED[n0:] if owner == "toy"}  # what the bench's codegen.csv reads
+    assert {"nlp", "nlp_hess_l", "nlp_jac_g"} <= set(made) and min(made.values()) > 0
     assert fast.get_function("nlp_hess_l").class_name() == "External"
     args = dict(x0=[0.5, 0.5, 0.5], p=[0.7, 0.2], lbx=-1, ubx=1, lbg=[-ca.inf, -ca.inf], ubg=[0, 0])
     a, b = ref(**args), fast(**args)

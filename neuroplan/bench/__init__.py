@@ -79,7 +79,14 @@ from .harness import (
     run_bank,
 )
 from .report import _fmt_table, beats_warm_ipopt, goals, plot_bench, summarise
-from .scaling import end_to_end, growth_exponent, plot_scaling, run_scaling, scaling_table
+from .scaling import (
+    codegen_table,
+    end_to_end,
+    growth_exponent,
+    plot_scaling,
+    run_scaling,
+    scaling_table,
+)
 
 
 def _record(quick: bool, log) -> Bank:
@@ -229,8 +236,11 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
         scaling = False
     if scaling:
         per = 3 if quick else 8
+        sources: list = []
         raw = run_scaling(bank, per, Ks=(10, 20) if quick else (10, 20, 40, 80), Ms=(5, 10) if quick else (5, 10, 20, 40),
-                          log=log, settings=settings_d)
+                          log=log, settings=settings_d, sources=sources)
+        cg = codegen_table(sources)
+        cg.to_csv(out / "codegen.csv", index=False)
         raw.to_csv(out / "scaling_raw.csv", index=False)
         tab = scaling_table(raw)
         e2e = end_to_end(log=log, settings=settings_d) if not quick else pd.DataFrame()
@@ -245,6 +255,12 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
             text.append(f"- {veh}: CNO time ~ K^{growth_exponent(tab, veh, 'K'):.2f} (M = 10), "
                         f"~ M^{growth_exponent(tab, veh, 'M'):.2f} (K = 20); fatrop_warm ~ "
                         f"K^{growth_exponent(tab, veh, 'K', 'fatrop_warm'):.2f}")
+        if len(cg):
+            text += ["", "Generated C (`codegen.csv`): per vehicle, horizon and solver family, the largest source "
+                     "generated for the scaling study's problems (cno: the problem's functions, CNO's derivatives and "
+                     "its polish's Hessian, single shooting; ipopt: IPOPT's on the same form; fatrop: FATROP's on the "
+                     "stage-wise form). Sources above 24 MB are not compiled (they run interpreted).", "",
+                     _fmt_table(cg)]
         if len(e2e):
             text += ["", "## End-to-end NDP runs", "", _fmt_table(e2e)]
         print("\n".join(text[text.index("## Scaling (CNO)"):]))

@@ -27,11 +27,16 @@ def _resize_warm(warm: np.ndarray, n_old: int, n_new: int) -> np.ndarray:
 
 
 def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40, 80), Ms=(5, 10, 20, 40), log=print,
-                settings: dict | None = None) -> pd.DataFrame:
+                settings: dict | None = None, sources: list | None = None) -> pd.DataFrame:
     """CNO time and gap against K (M = 10) and M (K = 20) on navigation problems of the main
     set of the bank, and fatrop_warm's time against K (rows with solver 'fatrop_warm', M = 1).
     The reference solves (:data:`REFERENCES`) start primal-only (the recorded multipliers are
-    those of K = 20), and the gap is the bench's: (J - J_best) / max(|J_best|, 1)."""
+    those of K = 20), and the gap is the bench's: (J - J_best) / max(|J_best|, 1).
+
+    ``sources`` (a list) receives one row per vehicle, K and solver family (cno: the problem's
+    functions, CNO's; ipopt; fatrop) with the largest C source generated for it (see
+    :data:`neuroplan.problems.codegen.GENERATED`; empty where nothing is compiled)."""
+    from ..problems import codegen
     from ..vehicles import make_vehicle
     store = _Problems()
     rows = []
@@ -44,6 +49,7 @@ def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40, 80), Ms=(5, 10, 20
     configs = [(K, 10) for K in Ks] + [(20, M) for M in Ms if M != 10]
     for K in Ks:
         for j, bp in enumerate(chosen):
+            n_gen = len(codegen.GENERATED)
             resolved = runs[bp.run]
             nx = make_vehicle(vehicle_from_resolved(resolved)).nx
             P, res, cache = store.get(resolved, bp.kind, _n_facets(nx, bp.pvec), K)
@@ -79,9 +85,30 @@ def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40, 80), Ms=(5, 10, 20
                 gap = (float(Jv[0]) - best) / max(abs(best), GAP_FLOOR) if ok[0] and math.isfinite(best) else float("nan")
                 rows.append({"vehicle": bp.vehicle, "problem": bp.problem, "solver": s, "K": K, "M": M, "n": P.n,
                              "solve_time_s": dt, "gap": gap, "feasible": bool(ok[0])})
+            if sources is not None:
+                for owner, fname, size in codegen.GENERATED[n_gen:]:
+                    sources.append({"vehicle": bp.vehicle, "K": K, "kind": bp.kind, "family": _family(owner),
+                                    "function": fname, "bytes": size})
         if log is not None:
             log(f"scaling: K = {K} done")
     return pd.DataFrame(rows)
+
+
+def _family(owner: str) -> str:
+    """The solver family of a generated source's owner (codegen.GENERATED)."""
+    return "cno" if owner == "problem" else "fatrop" if owner.startswith("fatrop") else "ipopt"
+
+
+def codegen_table(sources: list) -> pd.DataFrame:
+    """Per vehicle, K and family, the largest generated C source and its function (MB)."""
+    if not sources:
+        return pd.DataFrame(columns=["vehicle", "K", "family", "largest", "MB"])
+    df = pd.DataFrame(sources)
+    out = []
+    for (veh, K, fam), g in df.groupby(["vehicle", "K", "family"], sort=True):
+        r = g.loc[g["bytes"].idxmax()]
+        out.append({"vehicle": veh, "K": int(K), "family": fam, "largest": r["function"], "MB": r["bytes"] / 1e6})
+    return pd.DataFrame(out)
 
 
 def scaling_table(raw: pd.DataFrame) -> pd.DataFrame:

@@ -99,6 +99,12 @@ def _library(name: str, units: list[tuple[str, bytes, tuple[str, ...]]]) -> Path
     return so
 
 
+#: (owner, function, bytes) of every C source generated in this process, in order (``owner``:
+#: 'problem' for :func:`compiled`, the solver's name for :func:`compiled_nlpsol`); the bench
+#: reports the largest per horizon length from it
+GENERATED: list[tuple[str, str, int]] = []
+
+
 def _source(fn: ca.Function, comments: bool = True) -> bytes:
     """CasADi's generated C of one function (its own translation unit); ``comments`` False
     leaves out CasADi's comment per operation (a quarter of the stage-wise functions' source;
@@ -121,6 +127,7 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     """
     name = fn.name()
     src = _source(fn)
+    GENERATED.append(("problem", name, len(src)))
     fl = _flags_for(name, len(src), flags)
     if fl is None:
         return fn
@@ -149,6 +156,7 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict,
     units = []
     for fn in [oracle] + [ref.get_function(k) for k in ref.get_function()]:
         src = _source(fn, comments)
+        GENERATED.append((name, fn.name(), len(src)))
         fl = _flags_for(f"{name} ({fn.name()})", len(src), flags)
         if fl is None:
             return ref

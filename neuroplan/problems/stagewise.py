@@ -42,7 +42,6 @@ class StagewiseProblem:
 
     def __init__(self, P: HorizonProblem):
         self.P = P
-        V = P.vehicle
         K, m, nx = P.K, P.m, P.nx
         self.K, self.m, self.nx = K, m, nx
         self.nz = nz = nx + m  # state and the input executed before
@@ -97,7 +96,6 @@ class StagewiseProblem:
         self.iu = np.array([k * (nz + m) + nz + j for k in range(K) for j in range(m)], int)
         self.iz = np.array([[k * (nz + m) + i for i in range(nz)] for k in range(K + 1)], int)
         self._solvers: dict = {}
-        self.tau_max = V.tau_max
 
     # ------------------------------------------------------------------ stages
     def _stage_functions(self):
@@ -171,14 +169,11 @@ class StagewiseProblem:
     def bounds(self, pvec: np.ndarray, margin: float) -> dict:
         """lbx, ubx, lbg, ubg of a solve: z~_0 fixed at (z(t), x_prev), u in [-1, 1], the
         inequalities aimed at g <= -margin (as IPOPT's and CNO's), equalities = 0."""
-        P = self.P
         lbx = np.full(self.n_w, -np.inf)
         ubx = np.full(self.n_w, np.inf)
         lbx[self.iu], ubx[self.iu] = -1.0, 1.0
-        q0 = self.start_state(pvec)
-        lbx[self.iz[0]] = ubx[self.iz[0]] = q0
+        lbx[self.iz[0]] = ubx[self.iz[0]] = self.start_state(pvec)
         ubg = np.where(self.is_ineq, -float(margin), 0.0)
-        del P
         return {"lbx": lbx, "ubx": ubx, "lbg": self.lbg0, "ubg": ubg}
 
     def start_state(self, pvec: np.ndarray) -> np.ndarray:
