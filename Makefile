@@ -54,7 +54,7 @@ reproduce-ci: $(STAMP)
 # multipliers where the bank has them), 10-start IPOPT and SLSQP on the bank of recorded horizon
 # problems (results/bench/bank.npz: 80 problems and a hard set of 48, recorded on first use or
 # when the problem's layout changed), one feasibility tolerance (1e-6) for every solver, scaling
-# in K and M, end-to-end NDP runs; writes results/bench/ (about 23 min on 2 cores, more on a
+# in K and M, end-to-end NDP runs; writes results/bench/ (about 20 min on 2 cores, more on a
 # first run while the functions compile). Run it on an idle machine.
 bench: $(STAMP)
 	$(BIN)/neuroplan bench
