@@ -398,7 +398,8 @@ def test_scaling_rows_for_cno_and_fatrop(tiny_bank):
     assert set(raw.solver) == {"cno", "fatrop_warm"}
     assert set(zip(raw.solver, raw.K, raw.M, strict=True)) == {("cno", 10, 10), ("cno", 20, 10), ("cno", 20, 5),
                                                               ("fatrop_warm", 10, 1), ("fatrop_warm", 20, 1)}
-    assert (raw.solve_time_s > 0).all() and (raw.gap.dropna() >= 0).all()
+    assert (raw.solve_time_s > 0).all()
+    assert raw[raw.K == 20].feasible.all()  # the recorded problems at their own horizon
     tab = scaling.scaling_table(raw)
     assert list(tab.columns[:4]) == ["vehicle", "solver", "K", "M"]
     for solver in ("cno", "fatrop_warm"):

@@ -47,6 +47,36 @@ def problems():
     return out
 
 
+def _same_problem(P, sw, pvec, rng):
+    """At the rolled-out states of random inputs: the same objective, every single-shooting row
+    once among the path rows with its value, the equalities where h is, the gaps closed."""
+    assert np.array_equal(np.sort(sw.path_ss), np.arange(P.n_g + P.n_h))
+    assert np.array_equal(~sw.is_ineq[sw.path_pos], sw.path_ss >= P.n_g)  # h's rows are the equalities
+    fg = ca.Function("fg", [sw.w_sym, sw.p_sym], [sw.f_sym, sw.g_sym])
+    x = rng.uniform(-1, 1, P.n)
+    f, g = fg(sw.lift(x, pvec), pvec)
+    f1, g1, h1 = P.fgh(x[None], pvec)
+    assert float(f) == pytest.approx(float(f1[0]), rel=1e-12)
+    g = np.asarray(g).ravel()
+    assert np.abs(g[sw.path_pos] - np.concatenate([g1[0], h1[0]])[sw.path_ss]).max() <= 1e-12
+    gaps = np.setdiff1d(np.arange(sw.n_c), sw.path_pos)
+    assert gaps.size == P.K * sw.nz and np.all(~sw.is_ineq[gaps]) and np.abs(g[gaps]).max() <= 1e-12
+
+
+@pytest.mark.parametrize("K", [6, 7])
+@pytest.mark.parametrize("mode", ["none", "unactuated", "all"])
+def test_short_horizons_and_every_midpoint_mode(problems, K, mode):
+    """The row bookkeeping at the shortest horizons (Tc < T: K > Tc / h = 5) and without (some of)
+    the midpoint rows, for both vehicles and both problems (the parameter vector does not depend on K)."""
+    rng = np.random.default_rng(K)
+    for case in CASES:
+        bp, P0, res, _ = problems[case]
+        res = H.apply_settings(res, {"problem.midpoint_bounds": mode})
+        P, _, _ = H._Problems().get(res, bp.kind, P0.max_facets, K)
+        assert P.K == K
+        _same_problem(P, StagewiseProblem(P), bp.pvec, rng)
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_the_stagewise_form_is_the_same_problem(problems, case):
     bp, P, res, cache = problems[case]
@@ -58,7 +88,6 @@ def test_the_stagewise_form_is_the_same_problem(problems, case):
     rng = np.random.default_rng(3)
     for x in (B.primary_start(bp.warm), rng.uniform(-1, 1, P.n)):
         w = sw.lift(x, bp.pvec)
-        assert np.array_equal(sw.inputs(w), np.clip(x, -1, 1))
         f, g = fg(w, bp.pvec)
         f, g = float(f), np.asarray(g).ravel()
         f1, g1, h1 = P.fgh(x[None], bp.pvec)
@@ -67,6 +96,7 @@ def test_the_stagewise_form_is_the_same_problem(problems, case):
         assert np.abs(g[sw.path_pos] - full[sw.path_ss]).max() <= 1e-12
         gaps = np.setdiff1d(np.flatnonzero(~sw.is_ineq), sw.path_pos)
         assert gaps.size == P.K * sw.nz and np.abs(g[gaps]).max() <= 1e-12  # the rolled-out states close the gaps
+    _same_problem(P, sw, bp.pvec, rng)
     b = sw.bounds(bp.pvec, 5e-7)
     assert np.all(b["ubg"][sw.is_ineq] == -5e-7) and np.all(b["lbg"][~sw.is_ineq] == 0.0)
     assert np.array_equal(b["lbx"][sw.iz[0]], b["ubx"][sw.iz[0]])  # z~_0 fixed

@@ -286,6 +286,10 @@ SOLVE = {"cno": solve_cno, "ipopt_warm": solve_ipopt_warm, "ipopt_multi10": solv
          "fatrop_warm": solve_fatrop_warm, "fatrop_multi10": solve_fatrop_multi}
 
 
+#: what a failing solve raises (numerics, CasADi's RuntimeError): the result counts as infeasible
+SOLVE_ERRORS = (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError)
+
+
 def _rng(i: int, solver: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([2022, i, SOLVERS.index(solver) if solver in SOLVERS else 99]))
 
@@ -399,7 +403,7 @@ def run_bank(bank: Bank, solvers=SOLVERS, log=print, settings: dict | None = Non
             with np.errstate(all="ignore"):
                 try:
                     out = SOLVE[s](P, res, cache, bp.pvec, bp.warm, rng, duals=duals)
-                except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError):
+                except SOLVE_ERRORS:
                     out = Solved(None)
             dt = time.perf_counter() - t0
             x = out.x

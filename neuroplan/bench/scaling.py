@@ -11,12 +11,22 @@ import pandas as pd
 
 from ..config import vehicle_from_resolved
 from .bank import Bank, _resolved_case
-from .harness import GAP_FLOOR, SOLVE, _n_facets, _Problems, _rng, apply_settings, judge, solve_cno
+from .harness import (
+    GAP_FLOOR,
+    SOLVE,
+    SOLVE_ERRORS,
+    _n_facets,
+    _Problems,
+    _rng,
+    apply_settings,
+    judge,
+    solve_cno,
+)
 from .report import GAP_TOL
 
 #: the reference solves of the scaling study, whose best feasible objective the gap is taken
-#: against (fatrop_multi10 rather than ipopt_multi10: the same ten random starts, at K = 80 in
-#: a fraction of the time); fatrop_warm's times are recorded beside CNO's
+#: against (fatrop_multi10 rather than ipopt_multi10: ten random starts too, at K = 80 in a
+#: fraction of the time); fatrop_warm's times are recorded beside CNO's
 REFERENCES = ("ipopt_warm", "fatrop_warm", "fatrop_multi10")
 
 
@@ -73,7 +83,11 @@ def run_scaling(bank: Bank, per_vehicle: int, Ks=(10, 20, 40, 80), Ms=(5, 10, 20
                     cache[(s, 1)] = True
                 t0 = time.perf_counter()
                 with np.errstate(all="ignore"):
-                    x = SOLVE[s](P, res, cache, bp.pvec, warm, _rng(j, s)).x
+                    try:
+                        x = SOLVE[s](P, res, cache, bp.pvec, warm, _rng(j, s)).x
+                    except SOLVE_ERRORS:  # a failed solve is an infeasible result, as in run_bank
+                        x = None
+                x = np.full(P.n, np.nan) if x is None else x
                 results[(s, 1 if s == "fatrop_warm" else 0)] = (x, time.perf_counter() - t0)
             feas_tol = float(res["cno"]["feas_tol"])
             J = {k: judge(P, v[0], bp.pvec, feas_tol) for k, v in results.items()}

@@ -154,13 +154,15 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict,
     ref = ca.nlpsol(name, plugin, nlp, opts)
     oracle = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
     units = []
+    too_large = False
     for fn in [oracle] + [ref.get_function(k) for k in ref.get_function()]:
         src = _source(fn, comments)
-        GENERATED.append((name, fn.name(), len(src)))
+        GENERATED.append((name, fn.name(), len(src)))  # every source, also after one too large (codegen.csv)
         fl = _flags_for(f"{name} ({fn.name()})", len(src), flags)
-        if fl is None:
-            return ref
+        too_large = too_large or fl is None
         units.append((fn.name(), src, fl))
+    if too_large:
+        return ref
     try:
         so = _library(f"nlpsol-{plugin}", units)  # one library for every solver of these functions
     except (OSError, subprocess.SubprocessError) as exc:
