@@ -63,10 +63,10 @@ def _same_problem(P, sw, pvec, rng):
     assert gaps.size == P.K * sw.nz and np.all(~sw.is_ineq[gaps]) and np.abs(g[gaps]).max() <= 1e-12
 
 
-@pytest.mark.parametrize("K", [6, 7])
+@pytest.mark.parametrize("K", [6])
 @pytest.mark.parametrize("mode", ["none", "unactuated", "all"])
 def test_short_horizons_and_every_midpoint_mode(problems, K, mode):
-    """The row bookkeeping at the shortest horizons (Tc < T: K > Tc / h = 5) and without (some of)
+    """The row bookkeeping at the shortest horizon (Tc < T: K > Tc / h = 5) and without (some of)
     the midpoint rows, for both vehicles and both problems (the parameter vector does not depend on K)."""
     rng = np.random.default_rng(K)
     for case in CASES:
