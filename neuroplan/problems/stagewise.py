@@ -70,7 +70,7 @@ class StagewiseProblem:
         g.append(cK)
         r_all.append(rK)
         ss_index = self._ss_index()
-        n_mid, n_path = c0.numel(), Fk.size1_out(2)
+        n_mid, n_path = self.n_mid, Fk.size1_out(2)
         lbg, ubg, pos_ss = [], [], []  # bounds; (position in g, single-shooting row) of the path rows
         pos = 0
         for k in range(K + 1):
@@ -136,7 +136,7 @@ class StagewiseProblem:
         stage's path rows, in the order the stage function returns them."""
         P = self.P
         K, nv = P.K, P.nv
-        n_mid = len(P._mid_rows([ca.SX(0)] * P.nx)) if P.mid_j else 0
+        n_mid = self.n_mid  # counted when the stage functions were built
         n_node = 2 * nv
         n_last = 2 * (nv - len(P.rest_eq))
         # g = [mid_0, node_1, mid_1, node_2, ..., mid_{K-1}, node_K], obstacles 1..K, terminal rows, g_f, g_v; then h
