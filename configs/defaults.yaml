@@ -32,6 +32,10 @@ problem:
   # below keep them between the nodes
   bound_margin_unactuated: 0.0
   rest_band: 1.5e-6            # (4e) one-sided for a velocity at rest on its bound (ASV surge): 0 <= u_K / s <= this (> 2 neuro.margin)
+  # derivatives of the single-shooting problem: stages (one stage's functions mapped over the horizon and
+  # the rollout's chain rule, generated code independent of K) | single (the whole rollout differentiated as
+  # one expression, C growing like K^2); the same numbers to rounding (problems/structured.py)
+  derivatives: stages
   midpoint_bounds: all         # (4c) at every sub-step's midpoint too: none | unactuated | all (see problems/horizon.py)
 neuro:
   rho: 100.0                   # augmented-Lagrangian penalty (on scaled constraints), initial value

@@ -56,6 +56,7 @@ class ProblemSettings:
     bound_margin_unactuated: float
     midpoint_bounds: str
     rest_band: float
+    derivatives: str
 
 
 @dataclass(frozen=True)
@@ -220,7 +221,8 @@ _POSITIVE = {
 }
 _CHOICES = {"neuro.metric": ("newton", "gauss_newton", "identity"),
             "cno.polish_metric": ("newton", "gauss_newton", "identity"),
-            "problem.midpoint_bounds": ("none", "unactuated", "all")}
+            "problem.midpoint_bounds": ("none", "unactuated", "all"),
+            "problem.derivatives": ("stages", "single")}
 #: (min, max) of geometry overrides: beyond these the grid size or the smoothing margin
 #: ln(12)/beta overflows (the box is at most 2 MAX_COORD wide)
 _RANGES = {

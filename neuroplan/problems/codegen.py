@@ -116,17 +116,18 @@ def _source(fn: ca.Function, comments: bool = True) -> bytes:
         return Path(tmp, f"{fn.name()}.c").read_bytes()
 
 
-def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
+def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",), comments: bool = True) -> ca.Function:
     """The same function compiled to C by CasADi's code generator and gcc, cached on disk.
 
     The shared library is keyed by a hash of the generated source, so a change of model,
     weights, flags, CasADi version (or, with -march=native, CPU) compiles anew; compilation
     happens once per machine (with FAST_FLAGS about 40 s for the derivatives of a K = 20
     problem, a few seconds for fgh) and is written atomically, so parallel workers may race
-    safely. Falls back to the interpreted function if compilation fails.
+    safely. Falls back to the interpreted function if compilation fails. ``comments``: see
+    :func:`_source`.
     """
     name = fn.name()
-    src = _source(fn)
+    src = _source(fn, comments)
     GENERATED.append(("problem", name, len(src)))
     fl = _flags_for(name, len(src), flags)
     if fl is None:

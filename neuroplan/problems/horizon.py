@@ -326,6 +326,7 @@ class HorizonProblem:
         res += res_K
 
         r = ca.vertcat(*res)
+        self.r_sym = r
         f_raw = ca.sumsqr(r) + f_rest
         f = f_raw / f_scale
         g = ca.vertcat(*g_vel, *g_obs, *g_term, g_f, g_v)
@@ -337,13 +338,41 @@ class HorizonProblem:
         self.f_progress = ca.Function("progress", [x, p], [g_f, g_v])
         self.x_sym, self.p_sym = x, p
         self.f_sym, self.f_raw_sym, self.g_sym, self.h_sym = f, f_raw, g, heq
-        inv_fs = 1.0 / f_scale
         dn = ca.densify
         self.f_fgh = ca.Function("fgh", [x, p], [f, dn(g), dn(heq)], ["x", "p"], ["f", "g", "h"])
         self.f_raw = ca.Function("f_raw", [x, p], [f_raw])
+        self.f_states = ca.Function("states", [x, p], [ca.horzcat(*zs).T])
+        #: the rollout (nx, K+1) per candidate, for the stage-wise derivatives
+        self.f_rollout = ca.Function("rollout", [x, p], [ca.horzcat(*zs)])
+        self._maps: dict = {}
+        if self.jit:
+            self.f_fgh = compiled(self.f_fgh, FAST_FLAGS)
+        # the derivatives (problem.derivatives): 'stages' assembles them from one stage's functions
+        # (neuroplan/problems/structured.py, generated code independent of K); 'single' differentiates
+        # the whole rollout as one expression (C growing like K^2: K = 20, 4 MB of derivatives and
+        # 9.5 MB of Hessian for the UWV; K = 80, 154 MB), built on first use
+        mode = str(self.cfg.get("derivatives", "stages"))
+        if mode not in ("stages", "single"):
+            raise ValueError(f"problem.derivatives must be stages or single, got {mode!r}")
+        self.derivatives = mode
+        self._single = None
+        self._stagewise = None
+        self._nlpsols: dict = {}  # nlpsol(): one solver per name and options
+
+    def _single_functions(self) -> None:
+        """The single-shooting derivative functions (derivs, lag_hessian), built on first use.
+
+        The derivatives are compiled when built (problem.jit); the Hessian (metric 'newton': CNO's
+        polish) on its first call (K = 20: 9.5 MB of C for the UWV, 20 MB, at -O1, for the ASV;
+        interpreted it took 2.4 and 5.5 ms per call)."""
+        if self._single is not None:
+            return
+        x, p, f, g, heq = self.x_sym, self.p_sym, self.f_sym, self.g_sym, self.h_sym
+        dn = ca.densify
+        inv_fs = 1.0 / self._unpack(p)["f_scale"]
         grad_f = ca.gradient(f, x)
-        J_r = ca.jacobian(r, x) * ca.sqrt(inv_fs)  # residuals of the scaled objective
-        self.f_derivs = ca.Function(
+        J_r = ca.jacobian(self.r_sym, x) * ca.sqrt(inv_fs)  # residuals of the scaled objective
+        f_derivs = ca.Function(
             "derivs", [x, p],
             [f, dn(grad_f), dn(J_r), dn(g), dn(ca.jacobian(g, x)), dn(heq), dn(ca.jacobian(heq, x))],
             ["x", "p"], ["f", "grad_f", "J_r", "g", "J_g", "h", "J_h"],
@@ -352,16 +381,17 @@ class HorizonProblem:
         w = ca.SX.sym("w", self.n_g)
         v = ca.SX.sym("v", self.n_h)
         hess = ca.hessian(f + ca.dot(w, g) + (ca.dot(v, heq) if self.n_h else 0), x)[0]
-        self.f_hess = ca.Function("lag_hessian", [x, p, w, v], [dn(hess)], ["x", "p", "w", "v"], ["H"])
-        self.f_states = ca.Function("states", [x, p], [ca.horzcat(*zs).T])
-        self._maps: dict = {}
+        f_hess = ca.Function("lag_hessian", [x, p, w, v], [dn(hess)], ["x", "p", "w", "v"], ["H"])
         if self.jit:
-            self.f_fgh, self.f_derivs = compiled(self.f_fgh, FAST_FLAGS), compiled(self.f_derivs, FAST_FLAGS)
-        # the Hessian (metric 'newton': CNO's polish) is compiled on first use (K = 20: 9.5 MB of
-        # C for the UWV, 20 MB, at -O1, for the ASV; interpreted it took 2.4 and 5.5 ms per call,
-        # 12% and 19% of CNO's time on the bench's problems), as IPOPT's is (solvers/ipopt.py)
-        self._hess_compiled = not self.jit
-        self._nlpsols: dict = {}  # nlpsol(): one solver per name and options
+            f_derivs = compiled(f_derivs, FAST_FLAGS)
+        self._single = {"derivs": f_derivs, "hess": f_hess, "hess_compiled": not self.jit}
+
+    def stagewise_derivatives(self):
+        """The :class:`~neuroplan.problems.structured.StageDerivatives` of this problem (built once)."""
+        if self._stagewise is None:
+            from .structured import StageDerivatives
+            self._stagewise = StageDerivatives(self)
+        return self._stagewise
 
     def nlpsol(self, name: str, opts: dict, plugin: str = "ipopt") -> ca.Function:
         """``nlpsol`` of this problem, min f s.t. vertcat(g, h) (bounds are the caller's), x in the
@@ -436,25 +466,43 @@ class HorizonProblem:
         f, g, h = self._call(self.f_fgh, [X, Pm], [(), (self.n_g,), (self.n_h,)])
         return f, g, h
 
-    def derivs(self, X: np.ndarray, pvec: np.ndarray) -> dict:
-        """f, grad f, J_r, g, J_g, h, J_h for candidates X (M, n), batched along axis 0."""
+    def derivs(self, X: np.ndarray, pvec: np.ndarray, mode: str | None = None) -> dict:
+        """f, grad f, J_r, g, J_g, h, J_h for candidates X (M, n), batched along axis 0, by
+        ``problem.derivatives`` (or ``mode``: 'stages' | 'single'; the same numbers to rounding)."""
+        if (mode or self.derivatives) == "stages":
+            return self.stagewise_derivatives().derivs(X, pvec)
+        self._single_functions()
         X = np.atleast_2d(X)
         Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
         n = self.n
         f, gf, Jr, g, Jg, h, Jh = self._call(
-            self.f_derivs, [X, Pm],
+            self._single["derivs"], [X, Pm],
             [(), (n,), (n, self.n_r), (self.n_g,), (n, self.n_g), (self.n_h,), (n, self.n_h)])
         return {"f": f, "grad_f": gf, "J_r": Jr.transpose(0, 2, 1), "g": g, "J_g": Jg.transpose(0, 2, 1),
                 "h": h, "J_h": Jh.transpose(0, 2, 1)}
 
-    def hessian(self, X: np.ndarray, pvec: np.ndarray, W: np.ndarray, Vh: np.ndarray) -> np.ndarray:
+    def hessian(self, X: np.ndarray, pvec: np.ndarray, W: np.ndarray, Vh: np.ndarray,
+                mode: str | None = None) -> np.ndarray:
         """Hessian of f + w.g + v.h, (M, n, n), for candidates X (M, n) and weights W, Vh."""
         X = np.atleast_2d(X)
+        if (mode or self.derivatives) == "stages":
+            return self.stagewise_derivatives().hessian(X, pvec, W, Vh)
+        self._single_functions()
+        sf = self._single
         Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
-        if not self._hess_compiled:
-            self.f_hess, self._hess_compiled = compiled(self.f_hess, FAST_FLAGS), True
-        (H,) = self._call(self.f_hess, [X, Pm, W, Vh], [(self.n, self.n)])
+        if not sf["hess_compiled"]:
+            sf["hess"], sf["hess_compiled"] = compiled(sf["hess"], FAST_FLAGS), True
+        (H,) = self._call(sf["hess"], [X, Pm, W, Vh], [(self.n, self.n)])
         return H.transpose(0, 2, 1)
+
+    def rollout(self, X: np.ndarray, pvec: np.ndarray) -> np.ndarray:
+        """States (M, K+1, nx) of candidates X (M, n) (the RK4 rollout of the problem's expressions)."""
+        X = np.atleast_2d(X)
+        Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
+        if self.jit and not getattr(self, "_rollout_compiled", False):
+            self.f_rollout, self._rollout_compiled = compiled(self.f_rollout, FAST_FLAGS, comments=False), True
+        (Z,) = self._call(self.f_rollout, [X, Pm], [(self.K + 1, self.nx)])
+        return Z
 
     def objective(self, x: np.ndarray, pvec: np.ndarray) -> float:
         """Unscaled objective J of one candidate."""

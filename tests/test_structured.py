@@ -1,0 +1,105 @@
+"""Stage-by-stage derivatives (problem.derivatives: stages, issue 17) against the single-shooting
+expressions differentiated as a whole (problem.derivatives: single), on real recorded horizon
+problems (results/bench/bank.npz) of both vehicles and both problems, interpreted: the same f,
+gradient, residual Jacobian, rows, row Jacobians and Hessian of the Lagrangian to rounding, for
+every midpoint mode and down to the shortest horizons; and the stage functions' generated code
+does not depend on K."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from neuroplan.bench import bank as B
+from neuroplan.bench import harness as H
+from neuroplan.config import vehicle_from_resolved
+from neuroplan.problems.codegen import _source
+from neuroplan.vehicles import make_vehicle
+
+BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
+CASES = ["a-uwv-s0-k000", "a-uwv-s0-k054", "d-asv-s1-k004", "d-asv-s1-k026"]
+
+pytestmark = pytest.mark.skipif(not BANK.exists(), reason="no recorded bank")
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    bk = B.load_bank(BANK)
+    if bk.layout != B.BANK_LAYOUT:
+        pytest.skip(f"the bank was recorded for layout {bk.layout} (now {B.BANK_LAYOUT})")
+    out = {bp.problem: (bp, bk.runs[bp.run]) for bp in bk.problems if bp.problem in CASES}
+    assert sorted(out) == sorted(CASES)
+    return out
+
+
+def _problem(store, run, bp, K=None, **settings):
+    res = H.apply_settings(run, settings)
+    if K is not None:  # a horizon of K sub-steps (and at most that executed)
+        h = float(res["horizon"]["h"])
+        res["horizon"]["Tc"] = min(float(res["horizon"]["Tc"]), (K - 1) * h)
+    nx = make_vehicle(vehicle_from_resolved(res)).nx
+    P, _, _ = store.get(res, bp.kind, H._n_facets(nx, bp.pvec), K)
+    return P
+
+
+def _agree(P, pvec, rng, M=3):
+    """derivs and hessian of both modes at M random points (and random weights) agree to rounding."""
+    X = rng.uniform(-1, 1, (M, P.n))
+    a, b = P.derivs(X, pvec, mode="single"), P.derivs(X, pvec, mode="stages")
+    assert sorted(a) == sorted(b)
+    for k in a:
+        assert a[k].shape == b[k].shape, k
+        scale = max(float(np.abs(a[k]).max()) if a[k].size else 0.0, 1.0)
+        np.testing.assert_allclose(b[k], a[k], rtol=0, atol=1e-12 * scale, err_msg=k)
+    W = np.abs(rng.normal(size=(M, P.n_g)))
+    Vh = rng.normal(size=(M, P.n_h))
+    Ha, Hb = P.hessian(X, pvec, W, Vh, mode="single"), P.hessian(X, pvec, W, Vh, mode="stages")
+    np.testing.assert_allclose(Hb, Ha, rtol=0, atol=1e-12 * max(float(np.abs(Ha).max()), 1.0))
+    np.testing.assert_array_equal(Hb, Hb.transpose(0, 2, 1))
+    return a
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_recorded_problems_agree(recorded, case):
+    bp, run = recorded[case]
+    P = _problem(H._Problems(), run, bp)
+    assert P.derivatives == "stages"  # the default
+    a = _agree(P, bp.pvec, np.random.default_rng(1))
+    assert np.abs(a["J_g"]).max() > 0 and np.abs(a["J_r"]).max() > 0  # not a trivial comparison
+
+
+@pytest.mark.parametrize("mode", ["none", "unactuated", "all"])
+@pytest.mark.parametrize("case", ["a-uwv-s0-k054", "d-asv-s1-k004"])
+def test_short_horizons_every_midpoint_mode(recorded, case, mode):
+    """K = 2 (the shortest horizon with a backup: one generic stage and the last), 3 and 5, every
+    problem.midpoint_bounds mode."""
+    bp, run = recorded[case]
+    store = H._Problems()
+    for K in (2, 3, 5):
+        P = _problem(store, run, bp, K, **{"problem.midpoint_bounds": mode})
+        _agree(P, bp.pvec, np.random.default_rng(K), M=2)
+
+
+def test_stage_code_does_not_grow_with_k(recorded):
+    bp, run = recorded["d-asv-s1-k004"]
+    store = H._Problems()
+    srcs = []
+    for K in (6, 12):
+        S = _problem(store, run, bp, K).stagewise_derivatives()
+        srcs.append({k: _source(f, False) for k, f in S.fns.items()})
+    assert sorted(srcs[0]) == ["last_d", "last_h", "stage_d", "stage_h"]
+    assert srcs[0] == srcs[1]
+
+
+def test_bad_mode_is_refused(recorded):
+    from neuroplan.config.errors import ConfigError
+    from neuroplan.problems import HorizonProblem
+    bp, run = recorded["a-uwv-s0-k000"]
+    with pytest.raises(ConfigError, match="problem.derivatives"):
+        H.apply_settings(run, {"problem.derivatives": "dense"})
+    res = H.apply_settings(run, {})
+    V = make_vehicle(vehicle_from_resolved(res))
+    with pytest.raises(ValueError, match="problem.derivatives"):
+        HorizonProblem(V, {**res["problem"], "derivatives": "dense"}, res["geometry"]["beta"], bp.kind, max_facets=8)
