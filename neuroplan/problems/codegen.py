@@ -6,12 +6,14 @@ is missing or fails, the function stays interpreted and a warning says so on std
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -51,7 +53,10 @@ def _cpu_id() -> str:
 
 
 def cache_dir() -> Path:
-    """Where compiled problem functions are kept (NEUROPLAN_CACHE or ~/.cache/neuroplan)."""
+    """Where compiled problem functions are kept (NEUROPLAN_CACHE or ~/.cache/neuroplan).
+
+    NEUROPLAN_COMPILE_LOG, if set, names a file to which every compilation (a cache miss)
+    appends a line: library, bytes of C, seconds of gcc."""
     return Path(os.environ.get("NEUROPLAN_CACHE", Path.home() / ".cache" / "neuroplan"))
 
 
@@ -81,6 +86,23 @@ def _library(name: str, units: list[tuple[str, bytes, tuple[str, ...]]]) -> Path
     so = cache_dir() / f"{name}-{h.hexdigest()[:16]}.so"
     if so.exists():
         return so
+    so.parent.mkdir(parents=True, exist_ok=True)
+    # one compiler per library: a parallel worker that needs the same library waits for it
+    # instead of compiling it too (on a cold cache the two workers of make reproduce otherwise
+    # compiled most functions twice, 95 s of gcc for 51 s of distinct work)
+    with open(so.with_suffix(".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if not so.exists():
+                _compile_units(name, units, so)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return so
+
+
+def _compile_units(name: str, units: list[tuple[str, bytes, tuple[str, ...]]], so: Path) -> None:
+    """gcc: one object per unit, linked into ``so`` (written atomically)."""
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         objs = []
         for stem, src, flags in units:
@@ -92,11 +114,13 @@ def _library(name: str, units: list[tuple[str, bytes, tuple[str, ...]]]) -> Path
             objs.append(str(o))
         out = Path(tmp, f"{name}.so")
         subprocess.run(["gcc", "-shared", *objs, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=600)
-        so.parent.mkdir(parents=True, exist_ok=True)
         part = so.with_suffix(f".so.part{os.getpid()}")
         shutil.copyfile(out, part)
         os.replace(part, so)
-    return so
+    log = os.environ.get("NEUROPLAN_COMPILE_LOG")
+    if log:  # one line per compiled library: what a cold cache costs (README, Performance)
+        with open(log, "a") as fh:
+            fh.write(f"{name}\t{sum(len(u[1]) for u in units)}\t{time.perf_counter() - t0:.2f}\n")
 
 
 #: (owner, function, bytes) of every C source generated in this process, in order (``owner``:
