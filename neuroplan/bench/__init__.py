@@ -257,9 +257,10 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
                         f"K^{growth_exponent(tab, veh, 'K', 'fatrop_warm'):.2f}")
         if len(cg):
             text += ["", "Generated C (`codegen.csv`): per vehicle, horizon and solver family, the largest source "
-                     "generated for the scaling study's problems (cno: the problem's functions, CNO's derivatives and "
-                     "its polish's Hessian, single shooting; ipopt: IPOPT's on the same form; fatrop: FATROP's on the "
-                     "stage-wise form). Sources above 24 MB are not compiled (they run interpreted).", "",
+                     "generated for the scaling study's problems (cno: the problem's functions, f/g/h, the rollout, CNO's "
+                     "derivatives and its polish's Hessian, stage by stage under `problem.derivatives: stages`; ipopt: "
+                     "IPOPT's on the single-shooting form; fatrop: FATROP's on the stage-wise form). Sources above 24 MB "
+                     "are not compiled (they run interpreted).", "",
                      _fmt_table(cg)]
         if len(e2e):
             text += ["", "## End-to-end NDP runs", "", _fmt_table(e2e)]

@@ -50,7 +50,10 @@ does not move the minimiser; :meth:`HorizonProblem.objective` reports unscaled v
 All functions are CasADi SX functions built once per (vehicle, horizon, weights) and reused
 across receding-horizon steps; the current state, the waypoint, the free-space cells and the
 objective scale are parameters. Derivatives are exact (algorithmic differentiation);
-nothing here uses finite differences. Batches: ``map(M)`` evaluates M candidates in one
+nothing here uses finite differences. ``problem.derivatives`` chooses how they are evaluated:
+``stages`` (default) from one stage's functions and the rollout's chain rule
+(:mod:`neuroplan.problems.structured`, generated code independent of K), ``single`` from the
+whole rollout differentiated as one expression (built on first use); the same numbers to 1e-12. Batches: ``map(M)`` evaluates M candidates in one
 call; numpy arrays are (M, n) with candidates along axis 0.
 
 For the Gauss-Newton metric of the neurodynamic model the objective is exposed as
