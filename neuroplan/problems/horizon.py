@@ -449,18 +449,7 @@ class HorizonProblem:
         (M, *shapes[j]) in CasADi's column-major order (callers transpose matrices).
         """
         M = args[0].shape[0]
-        key = (fun.name(), M)
-        if key not in self._maps:
-            self._maps[key] = fun.map(M).buffer()
-        buf, trigger = self._maps[key]
-        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
-        outs = [np.empty((M, *sh)) for sh in shapes]
-        for i, a in enumerate(ins):
-            buf.set_arg(i, memoryview(a))
-        for j, o in enumerate(outs):
-            buf.set_res(j, memoryview(o))
-        trigger()
-        return outs
+        return buffered_call(self._maps, (fun.name(), M), lambda: fun.map(M), M, args, shapes)
 
     def fgh(self, X: np.ndarray, pvec: np.ndarray):
         """Scaled f (M,), g (M, n_g), h (M, n_h) for candidates X (M, n)."""
@@ -531,6 +520,23 @@ class HorizonProblem:
         if h.shape[-1]:
             v = np.maximum(v, np.abs(h).max(axis=-1))
         return v
+
+
+def buffered_call(maps: dict, key, make, N: int, args: list[np.ndarray], shapes: list[tuple]) -> list[np.ndarray]:
+    """Evaluate the mapped function ``make()`` (built once per ``key`` and kept in ``maps``) through
+    a zero-copy buffer: ``args`` in the memory layout of its inputs (C-order (N, k) arrays for
+    mapped ones), outputs (N, *shape) in CasADi's column-major order (callers transpose matrices)."""
+    if key not in maps:
+        maps[key] = make().buffer()
+    buf, trigger = maps[key]
+    ins = [np.ascontiguousarray(a, dtype=float) for a in args]
+    outs = [np.empty((N, *sh)) for sh in shapes]
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a))
+    for j, o in enumerate(outs):
+        buf.set_res(j, memoryview(o))
+    trigger()
+    return outs
 
 
 def _rk4_full_and_half(V: Vehicle, z: list, tau: list, h: float, half: bool):

@@ -246,18 +246,9 @@ class StageDerivatives:
         """``fns[name]`` mapped over N stages (arguments (N, k); the parameter vector, the
         second argument, shared), through a zero-copy buffer; outputs (N, *shape) in CasADi's
         column-major order (callers transpose matrices)."""
-        key = (name, N)
-        if key not in self._maps:
-            self._maps[key] = self.fns[name].map(f"{name}_{N}", "serial", N, [1], []).buffer()
-        buf, trigger = self._maps[key]
-        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
-        outs = [np.empty((N, *sh)) for sh in shapes]
-        for i, a in enumerate(ins):
-            buf.set_arg(i, memoryview(a))
-        for j, o in enumerate(outs):
-            buf.set_res(j, memoryview(o))
-        trigger()
-        return outs
+        from .horizon import buffered_call
+        fn = self.fns[name]
+        return buffered_call(self._maps, (name, N), lambda: fn.map(f"{name}_{N}", "serial", N, [1], []), N, args, shapes)
 
     def _stages(self, X: np.ndarray, pvec: np.ndarray):
         """Rollout and stage inputs: (Y (M, K, ny), pvec)."""
