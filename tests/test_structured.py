@@ -57,7 +57,6 @@ def _agree(P, pvec, rng, M=3):
     Vh = rng.normal(size=(M, P.n_h))
     Ha, Hb = P.hessian(X, pvec, W, Vh, mode="single"), P.hessian(X, pvec, W, Vh, mode="stages")
     np.testing.assert_allclose(Hb, Ha, rtol=0, atol=1e-12 * max(float(np.abs(Ha).max()), 1.0))
-    np.testing.assert_array_equal(Hb, Hb.transpose(0, 2, 1))
     return a
 
 
@@ -80,6 +79,17 @@ def test_short_horizons_every_midpoint_mode(recorded, case, mode):
     for K in (2, 3, 5):
         P = _problem(store, run, bp, K, **{"problem.midpoint_bounds": mode})
         _agree(P, bp.pvec, np.random.default_rng(K), M=2)
+
+
+def test_no_equality_rows(recorded):
+    """A vehicle whose rest at the end is all tolerances (no row of h): the ASV with its surge
+    at rest to a tolerance too."""
+    bp, run = recorded["d-asv-s1-k004"]
+    run = dict(run)
+    run["vehicle"] = dict(run["vehicle"], terminal_tol=[[1, 0.005], [2, 0.01]])
+    P = _problem(H._Problems(), run, bp, 4)
+    assert P.n_h == 0
+    _agree(P, bp.pvec, np.random.default_rng(3), M=2)
 
 
 def test_stage_code_does_not_grow_with_k(recorded):

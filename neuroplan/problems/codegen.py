@@ -119,8 +119,11 @@ def _compile_units(name: str, units: list[tuple[str, bytes, tuple[str, ...]]], s
         os.replace(part, so)
     log = os.environ.get("NEUROPLAN_COMPILE_LOG")
     if log:  # one line per compiled library: what a cold cache costs (README, Performance)
-        with open(log, "a") as fh:
-            fh.write(f"{name}\t{sum(len(u[1]) for u in units)}\t{time.perf_counter() - t0:.2f}\n")
+        try:
+            with open(log, "a") as fh:
+                fh.write(f"{name}\t{sum(len(u[1]) for u in units)}\t{time.perf_counter() - t0:.2f}\n")
+        except OSError as exc:  # the library is built: a log that cannot be written only warns
+            print(f"neuroplan: warning: NEUROPLAN_COMPILE_LOG {log}: {exc.strerror or exc}", file=sys.stderr)
 
 
 #: (owner, function, bytes) of every C source generated in this process, in order (``owner``:

@@ -291,7 +291,7 @@ class StageDerivatives:
         e = self._eval(Yin, pvec)
         S = _sensitivities(e["AB"] if K > 1 else np.zeros((M, 0, nx, nx + m)), nx, m)
         n = K * m
-        fs = float(pvec[self.i_fscale])
+        fs = np.float64(pvec[self.i_fscale])  # numpy division: f_scale 0 gives inf, as in single mode
         ny = self.ny
         if K > 1:
             r = np.concatenate([e["r"].reshape(M, -1), e["rL"]], axis=1)
@@ -318,10 +318,10 @@ class StageDerivatives:
         Yin, pvec = self._stages(X, pvec)
         M = Yin.shape[0]
         W = np.broadcast_to(np.asarray(W, float).reshape(-1, P.n_g), (M, P.n_g))
-        Vh = np.broadcast_to(np.asarray(Vh, float).reshape(-1, P.n_h), (M, P.n_h))
+        Vh = np.broadcast_to(np.asarray(Vh, float).reshape(-1, P.n_h), (M, P.n_h)) if P.n_h else np.zeros((M, 0))
         e = self._eval(Yin, pvec)
         S = _sensitivities(e["AB"] if K > 1 else np.zeros((M, 0, nx, nx + m)), nx, m)
-        fs = float(pvec[self.i_fscale])
+        fs = np.float64(pvec[self.i_fscale])  # numpy division: f_scale 0 gives inf, as in single mode
         # costates lambda_k = grad_z (sum_{j >= k} l_j) at fixed inputs, k = 1..K-1
         wL = W[:, self.gidx_last]
         gl = (2.0 / fs) * (e["rL"][:, None, :] @ e["JrL"])[:, 0] + (wL[:, None, :] @ e["JcL"])[:, 0] + e["g_frest"] / fs
