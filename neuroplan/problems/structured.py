@@ -32,7 +32,10 @@ import casadi as ca
 import numba as nb
 import numpy as np
 
-from .codegen import FAST_FLAGS, LARGE_FLAGS, compiled
+from .codegen import FAST_FLAGS, compiled
+
+#: gcc flags of the stage Hessians (see StageDerivatives)
+HESSIAN_FLAGS = ("-O0", "-ffp-contract=off")
 
 #: the chain rule's loops, compiled (numba; cached in __pycache__ like the neurodynamic kernels):
 #: plain double-precision arithmetic in a fixed order, so the numbers do not depend on M
@@ -204,9 +207,10 @@ class StageDerivatives:
                 fns["stage_h"] = ca.Function("stage_h", [y, p, w, lam], [dn(ca.hessian(lag + ca.dot(lam, zn), y)[0])])
                 self.n_r_stage, self.n_c_stage = r.numel(), c.numel()
         if P.jit:
-            # the Hessians (CNO's polish only) at -O1: half the compile time of -O3 (ASV: 3.4 against
-            # 6.2 s for the last stage's); the derivatives, called every Euler step, at -O3
-            fns = {k: compiled(f, LARGE_FLAGS if k.endswith("_h") else FAST_FLAGS, comments=False)
+            # the Hessians (CNO's polish only, a few calls per solve) at -O0: a quarter of -O1's compile
+            # time (ASV last stage: 1.3 against 5.2 s; -O3: 6.2 s), the same numbers (no fused
+            # multiply-adds at any level); the derivatives, called every Euler step, at -O3
+            fns = {k: compiled(f, HESSIAN_FLAGS if k.endswith("_h") else FAST_FLAGS, comments=False)
                    for k, f in fns.items()}
         self.fns = fns
         self._maps: dict = {}
