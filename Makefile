@@ -15,8 +15,10 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# The suite in one process per core (pytest-xdist), each test file whole in one worker (its
+# module fixtures built once): 7.2 min against 12.0 min serially on this 2-core machine, slowed.
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check neuroplan tests
