@@ -119,6 +119,11 @@ class HorizonProblem:
     # ------------------------------------------------------------------ parameters
     #: parameters of revision 2 after the cells: x_prev (m), f_mask (C), f_rhs, anchor (2), v_ref, kappa,
     #: and the on/off flags of (4f), (4g)
+    @property
+    def i_f_scale(self) -> int:
+        """Index of f_scale in the parameter vector (the layout of :meth:`pack`); x_prev follows it."""
+        return self.nx + 3 + self.max_cells * self.max_facets * 3 + 1
+
     def n_param_extra(self) -> int:
         return self.m + self.max_cells + 7
 
@@ -350,6 +355,7 @@ class HorizonProblem:
         self._maps: dict = {}
         if self.jit:
             self.f_fgh = compiled(self.f_fgh, FAST_FLAGS)
+            self.f_rollout = compiled(self.f_rollout, FAST_FLAGS, comments=False)
         # the derivatives (problem.derivatives): 'stages' assembles them from one stage's functions
         # (neuroplan/problems/structured.py, generated code independent of K); 'single' differentiates
         # the whole rollout as one expression (C growing like K^2: K = 20, 4 MB of derivatives and
@@ -491,8 +497,6 @@ class HorizonProblem:
         """States (M, K+1, nx) of candidates X (M, n) (the RK4 rollout of the problem's expressions)."""
         X = np.atleast_2d(X)
         Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))
-        if self.jit and not getattr(self, "_rollout_compiled", False):
-            self.f_rollout, self._rollout_compiled = compiled(self.f_rollout, FAST_FLAGS, comments=False), True
         (Z,) = self._call(self.f_rollout, [X, Pm], [(self.K + 1, self.nx)])
         return Z
 

@@ -180,7 +180,7 @@ class StagewiseProblem:
         """z~_0 = (z(t), x_prev) from a parameter vector."""
         P = self.P
         pvec = np.asarray(pvec, float)
-        o = P.nx + 3 + P.max_cells * P.max_facets * 3 + 2
+        o = P.i_f_scale + 1
         return np.concatenate([pvec[:P.nx], pvec[o:o + P.m]])
 
     def lift(self, x: np.ndarray, pvec: np.ndarray) -> np.ndarray:

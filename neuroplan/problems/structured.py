@@ -242,8 +242,8 @@ class StageDerivatives:
         self._row_stage = np.array(st_r + st_g + [K - 1] * (self.n_h + 1), np.int64)
         self._row_dest = np.concatenate([np.arange(n_rt), n_rt + np.array(dst_g, int),
                                          n_rt + P.n_g + np.arange(self.n_h + 1)]).astype(np.int64)
-        self.i_fscale = nx + 3 + P.max_cells * P.max_facets * 3 + 1
-        self.i_xprev = self.i_fscale + 1
+        self.i_fscale = P.i_f_scale
+        self.i_xprev = P.i_f_scale + 1
 
     # ------------------------------------------------------------------ evaluation
     def _call(self, name: str, N: int, args: list[np.ndarray], shapes: list[tuple]) -> list[np.ndarray]:
