@@ -20,23 +20,26 @@ problem:
   q_psi: 1.0                   # terminal-problem heading weight
   obstacle_scale: 0.1          # m; G is divided by this (constraints of unit size)
   jit: true                    # compile the problem functions to C (gcc), cached in ~/.cache/neuroplan
-  # non-zero bounds of the actuated velocities backed off at the nodes by this fraction of their
-  # scale, and by half of it at the sub-step midpoints, so that they hold between the nodes too
-  # (SPEC §3 rev. 2 "by a margin"): the rate of an actuated velocity jumps with the input at every
-  # node, and the dense samples overshot a bound ridden at the midpoints by up to 2.25e-4 of the
-  # scale (ASV surge; see problems/horizon.py). Zero bounds are not backed off (rest stays feasible)
+  # SPEC's velocity bounds with the feasibility tolerance (cno.feas_tol) taken inside every non-zero one
+  # at the nodes, as a fraction of each velocity's scale: a point feasible to the tolerance keeps the
+  # exact bound there, which the Procedure and the verifier check to 1e-9 (zero bounds: none)
+  bound_tolerance: 1.0e-6
+  # the ASV's surge and yaw rate (actuated, with rates that depend on the state) backed off by this at the
+  # nodes and by half of it at the samples between them, so that they hold between the nodes too (SPEC §3
+  # rev. 2 "by a margin"); a back-off of SPEC's bounds, unfinished work (see problems/horizon.py)
   bound_margin: 6.0e-4
   S: 5.0                       # input-rate weight of J, problem (4) (SPEC §3 rev. 2; README: the trade-off)
   S_terminal: 5.0              # input-rate weight of problem (5) (SPEC: J's term only; README: the trade-off)
-  # back-off of unactuated velocities (ASV sway), fraction of their scale: none, the midpoint rows
-  # below keep them between the nodes
-  bound_margin_unactuated: 0.0
   rest_band: 1.5e-6            # (4e) one-sided for a velocity at rest on its bound (ASV surge): 0 <= u_K / s <= this (> 2 neuro.margin)
   # derivatives of the single-shooting problem: stages (one stage's functions mapped over the horizon and
   # the rollout's chain rule, generated code independent of K) | single (the whole rollout differentiated as
   # one expression, C growing like K^2); the same numbers to rounding (problems/structured.py)
   derivatives: stages
-  midpoint_bounds: all         # (4c) at every sub-step's midpoint too: none | unactuated | all (see problems/horizon.py)
+  # (4c) between the nodes, for the velocities whose rate depends on the state (the ASV's; the UWV's wheel
+  # speeds are affine in time within a sub-step): none | unactuated | all, at between_samples - 1 interior
+  # samples of every sub-step (2: the midpoint; see problems/horizon.py)
+  between_bounds: all
+  between_samples: 2
 neuro:
   rho: 100.0                   # augmented-Lagrangian penalty (on scaled constraints), initial value
   rho_max: 1000.0              # adaptive rho: upper limit

@@ -165,3 +165,63 @@ def test_compiled_nlpsol_gives_the_interpreted_solve(tmp_path, monkeypatch):
     assert np.array_equal(np.asarray(a["lam_g"]), np.asarray(b["lam_g"]))
     assert ref.stats()["iter_count"] == fast.stats()["iter_count"]
     assert compiled_nlpsol("toy", "ipopt", nlp, opts).get_function("nlp_f").class_name() == "External"  # cached
+
+
+def _short(vname: str, K: int = 3):
+    spec = load_vehicle(vname)
+    d = spec.to_dict()
+    d["horizon"]["T"] = K * float(d["horizon"]["h"])
+    d["horizon"]["Tc"] = float(d["horizon"]["h"])
+    from neuroplan.config import vehicle_from_dict
+    return make_vehicle(vehicle_from_dict(d, "test"))
+
+
+@pytest.mark.parametrize("samples", [2, 4])
+def test_rows_between_the_nodes_are_the_dense_checks_samples(samples):
+    """(4c) between the nodes: none for the UWV (wheel-speed rates set by the torques alone, so
+    affine in time within a sub-step: the dense samples stay between the nodes' values), and for
+    the ASV exactly the states the Procedure's dense check integrates (RK4 steps of h / samples
+    from each node), with the margins of problem.bound_margin on the actuated ones."""
+    from neuroplan.planners.procedure import SafetyChecker
+    rng = np.random.default_rng(3)
+    for vname in ("uwv", "asv"):
+        V = _short(vname)
+        cfg = dict(D["problem"], jit=False, between_samples=samples)
+        P = HorizonProblem(V, cfg, D["geometry"]["beta"], "navigate")
+        P0 = HorizonProblem(V, dict(cfg, between_bounds="none"), D["geometry"]["beta"], "navigate")
+        pv = _pack(P, V, _cells())
+        X = rng.uniform(-1, 1, (2, P.n))
+        ch = SafetyChecker.__new__(SafetyChecker)
+        ch.V, ch.samples = V, samples
+        s = V.nu_scale
+        if vname == "uwv":
+            assert P.mid_j == [] and P.n_g == P0.n_g
+            assert P.margin_j == [D["problem"]["bound_tolerance"]] * V.nv
+            for x in X:
+                zs = V.rollout(V.rest_state(1.0, 1.0, 0.3), P.taus(x))
+                d = ch.dense_positions(zs[0], P.taus(x), zs)[:-1, 3:].reshape(P.K, samples, V.nv)
+                lo = np.minimum(zs[:-1, None, 3:], zs[1:, None, 3:]) - 1e-12
+                hi = np.maximum(zs[:-1, None, 3:], zs[1:, None, 3:]) + 1e-12
+                assert np.all((d >= lo) & (d <= hi))  # affine between the nodes
+            continue
+        assert P.mid_j == [0, 1, 2]
+        # per sample: u (upper only: u >= 0 is a zero bound), v (both), r (both)
+        per = 5
+        assert P.n_g - P0.n_g == P.K * (samples - 1) * per
+        _, g, _ = P.fgh(X, pv)
+        bm = D["problem"]["bound_margin"]
+        for x, gi in zip(X, g, strict=True):
+            taus = P.taus(x)
+            zs = V.rollout(pv[:V.nx], taus)
+            d = ch.dense_positions(pv[:V.nx], taus, zs)[:-1, 3:].reshape(P.K, samples, V.nv)[:, 1:]
+            want = []
+            for k in range(P.K):
+                for q in range(samples - 1):
+                    u, v, r = d[k, q]
+                    want += [(u - V.nu_max[0]) / s[0] + 0.5 * bm,
+                             (v - V.nu_max[1]) / s[1], (V.nu_min[1] - v) / s[1],
+                             (r - V.nu_max[2]) / s[2] + 0.5 * bm, (V.nu_min[2] - r) / s[2] + 0.5 * bm]
+            # the rows of sub-step k precede node k+1's (2 per velocity) in g (HorizonProblem._build's order)
+            rows_k = (samples - 1) * per
+            got = np.concatenate([gi[k * (rows_k + 2 * V.nv):k * (rows_k + 2 * V.nv) + rows_k] for k in range(P.K)])
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)

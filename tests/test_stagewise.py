@@ -71,7 +71,7 @@ def test_short_horizons_and_every_midpoint_mode(problems, K, mode):
     rng = np.random.default_rng(K)
     for case in CASES:
         bp, P0, res, _ = problems[case]
-        res = H.apply_settings(res, {"problem.midpoint_bounds": mode})
+        res = H.apply_settings(res, {"problem.between_bounds": mode})
         P, _, _ = H._Problems().get(res, bp.kind, P0.max_facets, K)
         assert P.K == K
         _same_problem(P, StagewiseProblem(P), bp.pvec, rng)

@@ -73,11 +73,11 @@ def test_recorded_problems_agree(recorded, case):
 @pytest.mark.parametrize("case", ["a-uwv-s0-k054", "d-asv-s1-k004"])
 def test_short_horizons_every_midpoint_mode(recorded, case, mode):
     """K = 2 (the shortest horizon with a backup: one generic stage and the last), 3 and 5, every
-    problem.midpoint_bounds mode."""
+    problem.between_bounds mode."""
     bp, run = recorded[case]
     store = H._Problems()
     for K in (2, 3, 5):
-        P = _problem(store, run, bp, K, **{"problem.midpoint_bounds": mode})
+        P = _problem(store, run, bp, K, **{"problem.between_bounds": mode})
         _agree(P, bp.pvec, np.random.default_rng(K), M=2)
 
 

@@ -100,13 +100,13 @@ def fairness_note(df: pd.DataFrame, bank_problems: list) -> str:
     d = load_defaults()
     tol = float(d["cno"]["feas_tol"])
     bm = float(d["problem"]["bound_margin"])
-    bmu = float(d["problem"].get("bound_margin_unactuated", 0.0))
+    bt = float(d["problem"]["bound_tolerance"])
     n_d = sum(1 for p in bank_problems if bank_duals(p) is not None)
     text = (f"Every solver is judged by one feasibility tolerance: a returned point is feasible when its max "
             f"scaled violation (g^+ and |h| of the problem's own constraints) is <= {tol:g} (`cno.feas_tol`), on "
-            f"today's bounds (the velocity bounds of configs/vehicles, SPEC's, with today's back-offs "
-            f"`problem.bound_margin` = {bm:g} and `problem.bound_margin_unactuated` = {bmu:g}), whatever the bank was "
-            "recorded with. "
+            f"today's bounds (the velocity bounds of configs/vehicles, SPEC's, with the feasibility tolerance taken "
+            f"inside the non-zero ones at the nodes, `problem.bound_tolerance` = {bt:g}, and the ASV's surge and yaw "
+            f"rate backed off by `problem.bound_margin` = {bm:g}), whatever the bank was recorded with. "
             "gap = (J - J_best) / max(|J_best|, 1), J the unscaled objective and J_best the best feasible J of "
             "the solvers that ran on that problem. `violation` is the returned point's max scaled violation; "
             "`kkt` its KKT residual (max of the natural residual of the Lagrangian over the box, the violation "

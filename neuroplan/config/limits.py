@@ -14,8 +14,8 @@ exceeds ``memory_fraction`` of the physical memory. The constants live in
     + 8 · population · (n_r + n_g + n_h + n + 2) · n · TEMPORARIES
 
 with n = m·K decision variables (K = T / h sub-steps, m inputs), n_r ≈ (2 + n_v + m)·K
-residuals, n_g ≈ (4 n_v + 1)·K + 2 inequality (velocity bounds at the nodes and the
-sub-step midpoints, problem.midpoint_bounds) and n_h ≤ n_v equality constraints (SPEC §3):
+residuals, n_g ≈ (2 n_v (1 + S_b) + 1)·K + 2 inequality (velocity bounds at the nodes and
+at S_b = problem.between_samples - 1 samples between them, problem.between_bounds) and n_h ≤ n_v equality constraints (SPEC §3):
 every candidate of a batched solve holds its dense Jacobians (n × (n_r + n_g + n_h)), its
 metric (n × n) and a few temporaries of the same size (TEMPORARIES = 6 copies). The
 population is cno.particles for NDP, dsp.n² command candidates for DSP and one point for
@@ -55,7 +55,8 @@ def estimate_bytes(resolved: dict, settings: dict | None = None) -> tuple[float,
     m = len(veh["bounds"]["tau_max"])
     nv = len(veh["bounds"]["nu_max"])
     n = m * K
-    mid = 2 if resolved.get("problem", {}).get("midpoint_bounds", "unactuated") != "none" else 1
+    pr = resolved.get("problem", {})
+    mid = int(pr.get("between_samples", 1)) if pr.get("between_bounds", "none") != "none" else 1
     n_r, n_g, n_h = (2 + nv + m) * K, (2 * nv * mid + 1) * K + 2 * nv + 2, nv
     planner = resolved["run"]["planner"]
     population = {"ndp": int(resolved["cno"]["particles"]), "dsp": int(resolved["dsp"]["n"]) ** 2}.get(planner, 1)

@@ -50,11 +50,12 @@ class ProblemSettings:
     q_psi: float
     obstacle_scale: float
     jit: bool
+    bound_tolerance: float
     bound_margin: float
     S: float
     S_terminal: float
-    bound_margin_unactuated: float
-    midpoint_bounds: str
+    between_bounds: str
+    between_samples: int
     rest_band: float
     derivatives: str
 
@@ -216,12 +217,12 @@ _POSITIVE = {
     "geometry.max_grid_cells", "problem.obstacle_scale", "problem.eps_h", "neuro.rho", "neuro.eps", "neuro.alpha",
     "neuro.max_steps", "neuro.tol", "neuro.dual_rate", "neuro.qp_iters", "cno.particles", "cno.max_iterations", "cno.stall_iterations",
     "cno.feas_tol", "cno.polish_rho_max", "cno.wavelet_g", "cno.wavelet_zeta", "cno.budget_s", "procedure.success_pos",
-    "procedure.success_psi", "procedure.rest_frac", "procedure.dense_samples", "dsp.n", "dsp.accel_factor",
+    "procedure.success_psi", "procedure.rest_frac", "procedure.dense_samples", "problem.between_samples", "dsp.n", "dsp.accel_factor",
     "ipopt.max_iter", "ipopt.tol", "ipopt.budget_s",
 }
 _CHOICES = {"neuro.metric": ("newton", "gauss_newton", "identity"),
             "cno.polish_metric": ("newton", "gauss_newton", "identity"),
-            "problem.midpoint_bounds": ("none", "unactuated", "all"),
+            "problem.between_bounds": ("none", "unactuated", "all"),
             "problem.derivatives": ("stages", "single")}
 #: (min, max) of geometry overrides: beyond these the grid size or the smoothing margin
 #: ln(12)/beta overflows (the box is at most 2 MAX_COORD wide)

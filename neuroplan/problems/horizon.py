@@ -9,24 +9,31 @@ from the current state z(t) (4a). Both problems are instances of the general pro
 with every constraint scaled to unit size:
 
 * (4c) velocity bounds: (nu_kj - nu_max_j)/s_j <= 0 and (nu_min_j - nu_kj)/s_j <= 0,
-  s_j = max(|nu_min_j|, |nu_max_j|), k = 1..K, SPEC's bounds (``problem.bound_margin`` and
-  ``bound_margin_unactuated`` back them off at the nodes, below); the rows of the velocities that
-  (4e) sets to zero at k = K are left out there (the equality implies them). Between the
-  nodes (SPEC §3 rev. 2; the Procedure's dense check samples there) the bounds hold by the
-  same rows at the midpoint of every sub-step, t_k + h/2, by an RK4 step of h/2 from node k
-  sharing its first stage (``problem.midpoint_bounds``: all (default), unactuated, none),
-  where a smooth velocity peaks (the ASV's sway, ~|v''| h^2 / 8, up to ~1% of its scale),
-  and for the actuated velocities also by a margin, ``problem.bound_margin`` = 6e-4 of the
-  scale on their non-zero bounds at the nodes and half of it at the midpoints: their rate
-  jumps with the input at every node, so a bound ridden at the midpoints is overshot further
-  on in the sub-step (measured on the ASV's surge, with midpoint rows at the exact bound:
-  up to 2.25e-4 of its scale at 0.7 of a sub-step), and the two margins keep a node row and
-  the midpoint row beside it from being active together (with both at the same value the
-  active rows outnumbered the inputs and the polish stalled near 1e-6). A zero bound (the
-  ASV's u >= 0, where rest must stay feasible) has neither margin nor midpoint rows (the
-  auxiliary control's turns in place dip below it between the nodes by ~2e-5 m/s, and the
-  extended backup must stay a feasible point); the Procedure's dense check does not sample
-  it between the nodes either (it checks what the problem constrains);
+  s_j = max(|nu_min_j|, |nu_max_j|), SPEC's bounds, at the nodes k = 1..K with the feasibility
+  tolerance taken inside every non-zero bound (``problem.bound_tolerance`` = 1e-6 =
+  ``cno.feas_tol``, of s_j: a point feasible to the tolerance keeps the exact bound at the
+  nodes, which the Procedure and the verifier check to 1e-9); the rows of the velocities that
+  (4e) sets to zero at k = K are left out there (the equality implies them). Between the nodes
+  (SPEC §3 rev. 2; the Procedure's dense check samples there, 10 points per sub-step) a
+  velocity whose rate depends on the input alone (the UWV's wheel speeds: the torques set it)
+  is affine in time under the zero-order-hold input, so its node rows bound the whole
+  sub-step and it needs nothing more. A velocity whose rate depends on the state (all three
+  of the ASV's) gets the same rows at ``problem.between_samples`` - 1 interior samples of
+  every sub-step (default 2: the midpoint, where a smooth velocity peaks), RK4 steps of
+  h / between_samples from node k sharing its first stage (``problem.between_bounds``: all
+  (default), unactuated, none). The ASV's actuated ones (surge, yaw rate) also keep a margin,
+  ``problem.bound_margin`` = 6e-4 of the scale on their non-zero bounds at the nodes and half
+  of it at the samples between them: their rate jumps with the input at every node, so a
+  bound ridden at the samples is overshot just after a node (with the rows at the exact
+  bounds, on 9 ASV bank problems: by up to 2.2e-5 of the surge's scale with the midpoint
+  rows; 8.7e-6 with 3 samples per sub-step; below 1e-6 only with the dense check's 9, which
+  made CNO 3x slower and left its KKT residual at 1-2e-6 on 3 of 9 problems; README, "Velocity
+  bounds between the nodes").
+  This margin is a back-off of SPEC's bounds, unfinished work. A zero bound (the ASV's u >= 0,
+  where rest must stay feasible) has neither a tolerance inside nor rows between the nodes
+  (the auxiliary control's turns in place dip below it between the nodes by ~2e-5 m/s, and
+  the extended backup must stay a feasible point); the Procedure's dense check does not
+  sample it between the nodes either (it checks what the problem constrains);
 * (4d) obstacle avoidance: G(p_k)/obstacle_scale <= 0, k = 1..K, with the smooth conservative
   cell-membership function of SPEC §2.1;
 * (4e) rest at the end: nu_Kj / s_j = 0 for the actuated velocities (equalities h) and
@@ -166,15 +173,27 @@ class HorizonProblem:
         functions here and the stage-wise form of :mod:`neuroplan.problems.stagewise`)."""
         V, c = self.vehicle, self.cfg
         self.h = V.h
-        self.bm = float(c["bound_margin"])
+        self.bm, self.btol = float(c["bound_margin"]), float(c["bound_tolerance"])
         self.S_rate = float(c["S_terminal"] if self.kind == "terminal" else c["S"])
-        # unactuated velocities (ASV sway) peak between the nodes: their own back-off
-        bmu = float(c["bound_margin_unactuated"])
-        self.margin_j = [self.bm if j in V.tracked else bmu for j in range(self.nv)]
-        mid_mode = str(c["midpoint_bounds"])
-        if mid_mode not in ("none", "unactuated", "all"):
-            raise ValueError(f"problem.midpoint_bounds must be none, unactuated or all, got {mid_mode!r}")
-        self.mid_j = [j for j in range(self.nv) if mid_mode == "all" or (mid_mode == "unactuated" and j not in V.tracked)]
+        mode = str(c["between_bounds"])
+        if mode not in ("none", "unactuated", "all"):
+            raise ValueError(f"problem.between_bounds must be none, unactuated or all, got {mode!r}")
+        self.n_between = int(c["between_samples"])
+        if self.n_between < 1:
+            raise ValueError(f"problem.between_samples must be at least 1, got {self.n_between}")
+        # (4c) between the nodes: only for a velocity whose rate depends on the state; one whose
+        # rate depends on the input alone (the UWV's wheel speeds) is affine in time under the
+        # zero-order-hold input, so its node rows bound it on the whole sub-step
+        self.mid_j = [j for j in range(self.nv)
+                      if (mode == "all" or (mode == "unactuated" and j not in V.tracked)) and self._rate_depends_on_state(j)]
+        if self.n_between == 1:
+            self.mid_j = []
+        # at the nodes: the feasibility tolerance inside every non-zero bound; an actuated velocity
+        # constrained between the nodes (the ASV's surge and yaw rate) keeps bound_margin there
+        # and half of it at the samples between them (the module docstring says why)
+        self.margin_j = [max(self.btol, self.bm) if (j in V.tracked and j in self.mid_j) else self.btol
+                         for j in range(self.nv)]
+        self.mid_margin_j = [0.5 * self.bm if j in V.tracked else 0.0 for j in range(self.nv)]
         # (4e) for a velocity whose rest value lies on one of its bounds (the ASV's surge,
         # u >= 0): an equality u_K = 0 met to a tolerance lands on either side of the bound,
         # so it is written one-sided instead: the bound row at K stays and the rest becomes
@@ -203,23 +222,32 @@ class HorizonProblem:
         q["on_f"], q["on_v"] = p[o + 5], p[o + 6]
         return q
 
-    def _mid_rows(self, z_mid) -> list:
-        """(4c) at the midpoint of a sub-step, from the state z_mid there (a list of components)."""
-        # an unactuated velocity (the ASV's sway) is smooth across the nodes and peaks between
-        # them by ~|v''| h^2 / 8 (up to ~1% of its scale), so the midpoint of every sub-step, by
-        # an RK4 step of h/2 from node k, is constrained like the nodes (not at a zero bound:
-        # there the auxiliary control's turns in place dip below it between the nodes by
-        # ~2e-5 m/s through the m22 v r coupling of the ASV's surge, so the extended backup
-        # would not be a feasible point); an actuated velocity's midpoint rows keep half the
-        # nodes' margin (see the module docstring: its excursions go on past the midpoint)
+    def _rate_depends_on_state(self, j: int) -> bool:
+        """Whether velocity j's rate depends on the state (structurally, in the vehicle's model)."""
+        V = self.vehicle
+        z, tau = ca.SX.sym("z", V.nx), ca.SX.sym("tau", V.m)
+        rate = V.rhs([z[i] for i in range(V.nx)], [tau[i] for i in range(V.m)], ca)[3 + j]
+        return bool(ca.depends_on(ca.SX(rate), z))
+
+    def _mid_rows(self, samples: list) -> list:
+        """(4c) between the nodes of a sub-step, at each of its ``between_samples - 1`` interior
+        samples (the states ``samples``, lists of components; RK4 steps of h / between_samples
+        from the node, as the Procedure's dense check integrates; 2, the default, is the midpoint).
+        An unactuated velocity (the ASV's sway) is smooth across the nodes and peaks between them
+        by ~|v''| h^2 / 8 (up to ~1% of its scale): its rows are SPEC's exact bounds. An actuated
+        one keeps half the nodes' margin (the module docstring says why). Not at a zero bound (the
+        ASV's u >= 0): the auxiliary control's turns in place dip below it between the nodes by
+        ~2e-5 m/s through the m22 v r coupling of the ASV's surge, so the extended backup would
+        not be a feasible point."""
         V, s = self.vehicle, self.vehicle.nu_scale
         rows = []
-        for j in self.mid_j:
-            bmid = 0.5 * self.margin_j[j] if j in V.tracked else 0.0
-            if V.nu_max[j] != 0.0:
-                rows.append((z_mid[3 + j] - V.nu_max[j]) / s[j] + bmid)
-            if V.nu_min[j] != 0.0:
-                rows.append((V.nu_min[j] - z_mid[3 + j]) / s[j] + bmid)
+        for zs in samples:
+            for j in self.mid_j:
+                bmid = self.mid_margin_j[j]
+                if V.nu_max[j] != 0.0:
+                    rows.append((zs[3 + j] - V.nu_max[j]) / s[j] + bmid)
+                if V.nu_min[j] != 0.0:
+                    rows.append((V.nu_min[j] - zs[3 + j]) / s[j] + bmid)
         return rows
 
     def _node_residuals(self, z, tgt) -> list:
@@ -255,9 +283,9 @@ class HorizonProblem:
         for j in range(self.nv):
             if last and j in self.rest_eq:
                 continue  # nu_Kj = 0 is an equality of (4e): its bound rows are redundant
-            # (4c) with a back-off of bound_margin (relative to s_j) so that a candidate
-            # accepted at the CNO feasibility tolerance still keeps the true bounds
-            # (a zero bound, such as the ASV's u >= 0, is not backed off: rest stays feasible)
+            # (4c) with the feasibility tolerance inside the bound (bound_margin, relative to s_j),
+            # so that a candidate accepted at that tolerance still keeps SPEC's exact bound
+            # (a zero bound, such as the ASV's u >= 0, has none: rest stays feasible)
             bu = self.margin_j[j] if V.nu_max[j] != 0 else 0.0
             bl = self.margin_j[j] if V.nu_min[j] != 0 else 0.0
             rows += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
@@ -320,7 +348,7 @@ class HorizonProblem:
         for k in range(K):
             xk = [x[k * m + j] for j in range(m)]
             tau = [xk[j] * tau_max[j] for j in range(m)]
-            z, z_mid = _rk4_full_and_half(V, z, tau, self.h, mid)
+            z, z_mid = _rk4_full_and_half(V, z, tau, self.h, self.n_between if mid else 1)
             zs.append(ca.vertcat(*z))
             if mid:
                 g_vel += self._mid_rows(z_mid)  # (4c) between the nodes (SPEC §3 rev. 2)
@@ -543,22 +571,26 @@ def buffered_call(maps: dict, key, make, N: int, args: list[np.ndarray], shapes:
     return outs
 
 
-def _rk4_full_and_half(V: Vehicle, z: list, tau: list, h: float, half: bool):
-    """RK4 steps of h and (if ``half``) of h/2 from z with the same input, sharing the first
-    stage: (state after h, state after h/2 or None), both lists of components."""
+def _rk4_full_and_half(V: Vehicle, z: list, tau: list, h: float, samples: int):
+    """The RK4 step of h from z with input tau, and the states at the ``samples - 1`` interior
+    sample instants of the sub-step, by successive RK4 steps of h / samples from z (as the
+    Procedure's dense check integrates them; the first shares the full step's first stage):
+    (state after h, [states at h j / samples, j = 1..samples-1]), lists of components."""
     F = lambda zz: V.rhs(zz, tau, ca)  # noqa: E731
     k1 = F(z)
     k2 = F([a + 0.5 * h * b for a, b in zip(z, k1, strict=True)])
     k3 = F([a + 0.5 * h * b for a, b in zip(z, k2, strict=True)])
     k4 = F([a + h * b for a, b in zip(z, k3, strict=True)])
     full = [a + (h / 6.0) * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(z, k1, k2, k3, k4, strict=True)]
-    if not half:
-        return full, None
-    q = 0.5 * h
-    j2 = F([a + 0.5 * q * b for a, b in zip(z, k1, strict=True)])
-    j3 = F([a + 0.5 * q * b for a, b in zip(z, j2, strict=True)])
-    j4 = F([a + q * b for a, b in zip(z, j3, strict=True)])
-    return full, [a + (q / 6.0) * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(z, k1, j2, j3, j4, strict=True)]
+    out, zq, q = [], z, h / max(1, samples)
+    for j in range(1, samples):
+        j1 = k1 if j == 1 else F(zq)
+        j2 = F([a + 0.5 * q * b for a, b in zip(zq, j1, strict=True)])
+        j3 = F([a + 0.5 * q * b for a, b in zip(zq, j2, strict=True)])
+        j4 = F([a + q * b for a, b in zip(zq, j3, strict=True)])
+        zq = [a + (q / 6.0) * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(zq, j1, j2, j3, j4, strict=True)]
+        out.append(zq)
+    return full, out
 
 
 def _smax(a: list, beta: float):

@@ -112,7 +112,7 @@ class StagewiseProblem:
         uk = [u[j] for j in range(m)]
         tau = [uk[j] * V.tau_max[j] for j in range(m)]
         mid = bool(P.mid_j)
-        z1, z_mid = _rk4_full_and_half(V, z, tau, P.h, mid)
+        z1, z_mid = _rk4_full_and_half(V, z, tau, P.h, P.n_between if mid else 1)
         nxt = ca.vertcat(*z1, u)
         res_u = P._input_residuals(uk, up)
         rows_mid = P._mid_rows(z_mid) if mid else []

@@ -168,7 +168,7 @@ class StageDerivatives:
         xp = [y[nx + m + j] for j in range(m)]
         tau = [xk[j] * V.tau_max[j] for j in range(m)]
         mid = bool(P.mid_j)
-        z1, z_mid = _rk4_full_and_half(V, z, tau, P.h, mid)
+        z1, z_mid = _rk4_full_and_half(V, z, tau, P.h, P.n_between if mid else 1)
         rows_mid = P._mid_rows(z_mid) if mid else []
         res = P._node_residuals(z1, q["tgt"]) + P._input_residuals(xk, xp)
         if P.kind == "terminal":
