@@ -65,9 +65,9 @@ def _same_problem(P, sw, pvec, rng):
 
 @pytest.mark.parametrize("K", [6])
 @pytest.mark.parametrize("mode", ["none", "unactuated", "all"])
-def test_short_horizons_and_every_midpoint_mode(problems, K, mode):
+def test_short_horizons_and_every_between_mode(problems, K, mode):
     """The row bookkeeping at the shortest horizon (Tc < T: K > Tc / h = 5) and without (some of)
-    the midpoint rows, for both vehicles and both problems (the parameter vector does not depend on K)."""
+    the rows between the nodes, for both vehicles and both problems (the parameter vector does not depend on K)."""
     rng = np.random.default_rng(K)
     for case in CASES:
         bp, P0, res, _ = problems[case]

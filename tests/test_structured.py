@@ -2,7 +2,7 @@
 expressions differentiated as a whole (problem.derivatives: single), on real recorded horizon
 problems (results/bench/bank.npz) of both vehicles and both problems, interpreted: the same f,
 gradient, residual Jacobian, rows, row Jacobians and Hessian of the Lagrangian to rounding, for
-every midpoint mode and down to the shortest horizons; and the stage functions' generated code
+every mode of the rows between the nodes and down to the shortest horizons; and the stage functions' generated code
 does not depend on K."""
 
 from __future__ import annotations
@@ -69,15 +69,17 @@ def test_recorded_problems_agree(recorded, case):
     assert np.abs(a["J_g"]).max() > 0 and np.abs(a["J_r"]).max() > 0  # not a trivial comparison
 
 
-@pytest.mark.parametrize("mode", ["none", "unactuated", "all"])
+@pytest.mark.parametrize("mode", ["none", "unactuated", "all", "all-3"])
 @pytest.mark.parametrize("case", ["a-uwv-s0-k054", "d-asv-s1-k004"])
-def test_short_horizons_every_midpoint_mode(recorded, case, mode):
+def test_short_horizons_every_between_mode(recorded, case, mode):
     """K = 2 (the shortest horizon with a backup: one generic stage and the last), 3 and 5, every
-    problem.between_bounds mode."""
+    problem.between_bounds mode (all-3: with 2 samples inside every sub-step instead of the midpoint)."""
     bp, run = recorded[case]
     store = H._Problems()
+    samples = 3 if mode == "all-3" else 2
     for K in (2, 3, 5):
-        P = _problem(store, run, bp, K, **{"problem.between_bounds": mode})
+        P = _problem(store, run, bp, K, **{"problem.between_bounds": mode.split("-")[0],
+                                            "problem.between_samples": samples})
         _agree(P, bp.pvec, np.random.default_rng(K), M=2)
 
 

@@ -14,7 +14,7 @@ the next step only if that point is the one the Procedure went on with: the next
 shifted previous solution must equal the shift of that point exactly (not so after a
 fallback to the backup, or when a warm start beat IPOPT's point). The shift
 (:func:`shift_duals`) is the inputs' one: the stage-wise multipliers ((4c) rows at the nodes
-and midpoints, (4d) rows, the box) move ne = Tc/h sub-steps forward, the new last ne
+and between them, (4d) rows, the box) move ne = Tc/h sub-steps forward, the new last ne
 sub-steps get 0 (the shifted inputs there are 0, off their bounds), and the end-of-horizon
 rows ((4e), (4f), (4g), h) keep theirs. The first step of a run has none. Whatever fails
 in this bookkeeping leaves the multipliers empty and never the Procedure's run.
@@ -132,7 +132,7 @@ def _resolved_case(terrain: str, vehicle: str, start: int, planner: str = "ipopt
 def gvel_stages(P) -> np.ndarray:
     """The sub-step k (0..K-1) of every (4c) row of g (the first ``P.n_gvel`` rows): the last
     input it depends on (from the sparsity of the Jacobian: a velocity at node k + 1, or at
-    the midpoint of sub-step k, depends on the inputs 0..k)."""
+    a sample inside sub-step k, depends on the inputs 0..k)."""
     import casadi as ca
     sp = ca.jacobian_sparsity(P.g_sym[:P.n_gvel], P.x_sym)
     rows, cols = np.array(sp.get_triplet()[0]), np.array(sp.get_triplet()[1])

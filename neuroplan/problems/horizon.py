@@ -28,7 +28,7 @@ with every constraint scaled to unit size:
   bounds, on 9 ASV bank problems: by up to 2.2e-5 of the surge's scale with the midpoint
   rows; 8.7e-6 with 3 samples per sub-step; below 1e-6 only with the dense check's 9, which
   made CNO 3x slower and left its KKT residual at 1-2e-6 on 3 of 9 problems; README, "Velocity
-  bounds between the nodes").
+  bounds at and between the nodes").
   This margin is a back-off of SPEC's bounds, unfinished work. A zero bound (the ASV's u >= 0,
   where rest must stay feasible) has neither a tolerance inside nor rows between the nodes
   (the auxiliary control's turns in place dip below it between the nodes by ~2e-5 m/s, and
@@ -189,9 +189,9 @@ class HorizonProblem:
         if self.n_between == 1:
             self.mid_j = []
         # at the nodes: the feasibility tolerance inside every non-zero bound; an actuated velocity
-        # constrained between the nodes (the ASV's surge and yaw rate) keeps bound_margin there
+        # whose rate depends on the state (the ASV's surge and yaw rate) keeps bound_margin there
         # and half of it at the samples between them (the module docstring says why)
-        self.margin_j = [max(self.btol, self.bm) if (j in V.tracked and j in self.mid_j) else self.btol
+        self.margin_j = [max(self.btol, self.bm) if (j in V.tracked and self._rate_depends_on_state(j)) else self.btol
                          for j in range(self.nv)]
         self.mid_margin_j = [0.5 * self.bm if j in V.tracked else 0.0 for j in range(self.nv)]
         # (4e) for a velocity whose rest value lies on one of its bounds (the ASV's surge,
@@ -283,9 +283,10 @@ class HorizonProblem:
         for j in range(self.nv):
             if last and j in self.rest_eq:
                 continue  # nu_Kj = 0 is an equality of (4e): its bound rows are redundant
-            # (4c) with the feasibility tolerance inside the bound (bound_margin, relative to s_j),
-            # so that a candidate accepted at that tolerance still keeps SPEC's exact bound
-            # (a zero bound, such as the ASV's u >= 0, has none: rest stays feasible)
+            # (4c) with the feasibility tolerance inside the bound (bound_tolerance, relative to s_j;
+            # bound_margin for the ASV's surge and yaw rate), so that a candidate accepted at that
+            # tolerance still keeps SPEC's exact bound (a zero bound, such as the ASV's u >= 0, has
+            # none: rest stays feasible)
             bu = self.margin_j[j] if V.nu_max[j] != 0 else 0.0
             bl = self.margin_j[j] if V.nu_min[j] != 0 else 0.0
             rows += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]

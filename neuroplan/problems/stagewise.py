@@ -10,8 +10,8 @@ of stage k involves that stage's state and input only:
 z~ carrying the input executed before (the input-rate term of J couples u_k with u_{k-1}).
 z~_0 = (z(t), x_prev) is fixed by its bounds, u_k in [-1, 1]^m (the box Omega), and
 
-* stage k = 0..K-1: the gap z~_{k+1} - (RK4(z_k, u_k), u_k) = 0, the midpoint rows of (4c)
-  (from z_k, u_k) and, for k >= 1, the node rows of (4c), (4d) at z_k;
+* stage k = 0..K-1: the gap z~_{k+1} - (RK4(z_k, u_k), u_k) = 0, the rows of (4c) between
+  the nodes (from z_k, u_k) and, for k >= 1, the node rows of (4c), (4d) at z_k;
 * stage K: the node rows at z_K (without those (4e)'s equalities imply), (4e), (4f), (4g);
 * J the sum of the same squared residuals (stage k: the inputs' and, for k >= 1, node k's;
   stage K: node K's and the terminal ones) plus f_rest, divided by f_scale.

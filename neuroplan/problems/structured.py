@@ -11,8 +11,8 @@ call each, and the chain rule of the rollout, written out in numpy:
 * stage k = 0..K-1 has the variables y_k = (z_k, x_k, x_{k-1}) (the state at node k, the stage's
   input and the input before it; z_0 and x_{-1} are parameters) and returns z_{k+1} = RK4(z_k, x_k)
   with A_k = dz_{k+1}/dz_k, B_k = dz_{k+1}/dx_k, its residuals r_k of J (node k+1's, the inputs'
-  and, for (5), the heading's: the single-shooting order) and its rows c_k of g (the midpoint rows
-  of sub-step k, the node rows and the obstacle row of node k+1), with their Jacobians in y_k;
+  and, for (5), the heading's: the single-shooting order) and its rows c_k of g (the rows between
+  the nodes of sub-step k, the node rows and the obstacle row of node k+1), with their Jacobians in y_k;
   the last stage also returns node K's terminal residuals, f_rest, (4e)-(4g) and h;
 * the sensitivities S_k = dz_k/dx follow S_0 = 0, S_{k+1} = A_k S_k + B_k E_k (E_k picks x_k), so
   dy_k/dx = Y_k = [S_k; E_k; E_{k-1}] and every row's gradient is its Jacobian in y_k times Y_k;
