@@ -24,8 +24,8 @@ problem:
   # at the nodes, as a fraction of each velocity's scale: a point feasible to the tolerance keeps the
   # exact bound there, which the Procedure and the verifier check to 1e-9 (zero bounds: none)
   bound_tolerance: 1.0e-6
-  # the ASV's surge and yaw rate (actuated, with rates that depend on the state) backed off by this at the
-  # nodes and by half of it at the samples between them, so that they hold between the nodes too (SPEC §3
+  # actuated velocities whose rates depend on the state (the ASV's surge and yaw rate) backed off by this at
+  # the nodes and by half of it at the samples between them, so that they hold between the nodes too (SPEC §3
   # rev. 2 "by a margin"); a back-off of SPEC's bounds, unfinished work (see problems/horizon.py)
   bound_margin: 6.0e-4
   S: 5.0                       # input-rate weight of J, problem (4) (SPEC §3 rev. 2; README: the trade-off)
@@ -36,8 +36,8 @@ problem:
   # one expression, C growing like K^2); the same numbers to rounding (problems/structured.py)
   derivatives: stages
   # (4c) between the nodes, for the velocities whose rate depends on the state (the ASV's; the UWV's wheel
-  # speeds are affine in time within a sub-step): none | unactuated | all, at between_samples - 1 interior
-  # samples of every sub-step (2: the midpoint; see problems/horizon.py)
+  # speeds, with params.d = 0, are affine in time within a sub-step): none | unactuated | all, at
+  # between_samples - 1 interior samples of every sub-step (2: the midpoint; 1: no rows between the nodes)
   between_bounds: all
   between_samples: 2
 neuro:

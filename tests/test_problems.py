@@ -167,9 +167,10 @@ def test_compiled_nlpsol_gives_the_interpreted_solve(tmp_path, monkeypatch):
     assert compiled_nlpsol("toy", "ipopt", nlp, opts).get_function("nlp_f").class_name() == "External"  # cached
 
 
-def _short(vname: str, K: int = 3):
+def _short(vname: str, K: int = 3, **params):
     spec = load_vehicle(vname)
     d = spec.to_dict()
+    d["params"].update(params)
     d["horizon"]["T"] = K * float(d["horizon"]["h"])
     d["horizon"]["Tc"] = float(d["horizon"]["h"])
     from neuroplan.config import vehicle_from_dict
@@ -225,3 +226,16 @@ def test_rows_between_the_nodes_are_the_dense_checks_samples(samples):
             rows_k = (samples - 1) * per
             got = np.concatenate([gi[k * (rows_k + 2 * V.nv):k * (rows_k + 2 * V.nv) + rows_k] for k in range(P.K)])
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
+
+
+def test_a_uwv_with_its_centre_of_mass_off_the_axle_gets_rows_between_the_nodes():
+    """With params.d != 0 the UWV's wheel-speed rates depend on the state (the c psi' w coupling),
+    so they are no longer affine within a sub-step: the rows between the nodes and the margin of
+    the ASV's actuated velocities apply to them too."""
+    cfg = dict(D["problem"], jit=False)
+    P0 = HorizonProblem(_short("uwv"), cfg, D["geometry"]["beta"], "navigate")
+    V = _short("uwv", d=0.03)
+    P = HorizonProblem(V, cfg, D["geometry"]["beta"], "navigate")
+    assert P0.mid_j == [] and P.mid_j == [0, 1]
+    assert P.margin_j == [D["problem"]["bound_margin"]] * 2
+    assert P.n_g - P0.n_g == P.K * (cfg["between_samples"] - 1) * 4

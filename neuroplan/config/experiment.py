@@ -152,6 +152,12 @@ def resolve_case(exp: Experiment, terrain: Terrain, vehicle: VehicleSpec, planne
         raise ConfigError(exp.source, "overrides.procedure.align_within",
                           f"must lie in (0, procedure.success_pos = {float(prc['success_pos']):g}], "
                           f"got {float(prc['align_within']):g}")
+    pb, ft = float(resolved["problem"]["bound_tolerance"]), float(resolved["cno"]["feas_tol"])
+    if pb < ft:
+        # the node rows keep SPEC's exact bounds only for points feasible to cno.feas_tol if the
+        # tolerance is taken inside them (problems/horizon.py); less and a feasible plan can be rejected
+        raise ConfigError(exp.source, "overrides.problem.bound_tolerance",
+                          f"must be at least cno.feas_tol = {ft:g}, got {pb:g}")
     if any(k.startswith("vehicle.") for k in ov if isinstance(k, str)):
         try:  # overrides of vehicle.* must leave a valid vehicle
             vehicle_from_resolved(resolved)

@@ -231,6 +231,7 @@ _RANGES = {
     "geometry.inflation_extra": (0.0, MAX_COORD), "geometry.corridor_margin_extra": (0.0, MAX_COORD),
     "geometry.waypoint_radius_max": (0.0, MAX_COORD), "geometry.waypoint_radius_factor": (0.0, MAX_COORD),
     "neuro.nu_up": (1.0, 1e6), "problem.S": (0.0, 1e6), "problem.S_terminal": (0.0, 1e6),
+    "problem.bound_tolerance": (0.0, 0.1), "problem.bound_margin": (0.0, 0.1),
 }
 
 

@@ -64,9 +64,11 @@ class SafetyChecker:
     def __init__(self, vehicle: Vehicle, terrain: Terrain, samples: int, rest_tol: float, bound_tol: float = 0.0):
         self.V, self.samples = vehicle, int(samples)
         #: non-zero velocity bounds between the nodes hold to this fraction of each velocity's
-        #: scale (the feasibility tolerance: problem (4) constrains the nodes, with a margin,
-        #: and the sub-step midpoints); the nodes themselves, which are what gets executed,
-        #: hold to rounding (NODE_BOUND_TOL, as the verifier)
+        #: scale (the feasibility tolerance: problem (4) constrains the nodes, with the tolerance
+        #: inside every non-zero bound and a margin on the ASV's surge and yaw rate, and
+        #: between_samples - 1 samples inside every sub-step where a rate depends on the state);
+        #: the nodes themselves, which are what gets executed, hold to rounding (NODE_BOUND_TOL,
+        #: as the verifier)
         self.bound_tol = float(bound_tol)
         s = vehicle.nu_scale
         # between the nodes a zero bound is not sampled (problem (4) has no rows for it there):

@@ -15,18 +15,20 @@ with every constraint scaled to unit size:
   nodes, which the Procedure and the verifier check to 1e-9); the rows of the velocities that
   (4e) sets to zero at k = K are left out there (the equality implies them). Between the nodes
   (SPEC §3 rev. 2; the Procedure's dense check samples there, 10 points per sub-step) a
-  velocity whose rate depends on the input alone (the UWV's wheel speeds: the torques set it)
-  is affine in time under the zero-order-hold input, so its node rows bound the whole
+  velocity whose rate depends on the input alone (the UWV's wheel speeds with its centre of
+  mass on the axle, ``params.d = 0`` as shipped: the torques set it; with d != 0 the rates
+  depend on the state and the UWV is treated like the ASV) is affine in time under the zero-order-hold input, so its node rows bound the whole
   sub-step and it needs nothing more. A velocity whose rate depends on the state (all three
   of the ASV's) gets the same rows at ``problem.between_samples`` - 1 interior samples of
   every sub-step (default 2: the midpoint, where a smooth velocity peaks), RK4 steps of
   h / between_samples from node k sharing its first stage (``problem.between_bounds``: all
   (default), unactuated, none). The ASV's actuated ones (surge, yaw rate) also keep a margin,
   ``problem.bound_margin`` = 6e-4 of the scale on their non-zero bounds at the nodes and half
-  of it at the samples between them: their rate jumps with the input at every node, so a
+  of ``bound_margin`` at the samples between them: their rate jumps with the input at every node, so a
   bound ridden at the samples is overshot just after a node (with the rows at the exact
   bounds, on 9 ASV bank problems: by up to 2.2e-5 of the surge's scale with the midpoint
-  rows; 8.7e-6 with 3 samples per sub-step; below 1e-6 only with the dense check's 9, which
+  rows (between_samples = 2); 8.7e-6 with between_samples = 4; below 1e-6 only with the dense
+  check's 10, which
   made CNO 3x slower and left its KKT residual at 1-2e-6 on 3 of 9 problems; README, "Velocity
   bounds at and between the nodes").
   This margin is a back-off of SPEC's bounds, unfinished work. A zero bound (the ASV's u >= 0,
@@ -182,7 +184,7 @@ class HorizonProblem:
         if self.n_between < 1:
             raise ValueError(f"problem.between_samples must be at least 1, got {self.n_between}")
         # (4c) between the nodes: only for a velocity whose rate depends on the state; one whose
-        # rate depends on the input alone (the UWV's wheel speeds) is affine in time under the
+        # rate depends on the input alone (the UWV's wheel speeds when params.d = 0) is affine in time under the
         # zero-order-hold input, so its node rows bound it on the whole sub-step
         self.mid_j = [j for j in range(self.nv)
                       if (mode == "all" or (mode == "unactuated" and j not in V.tracked)) and self._rate_depends_on_state(j)]
@@ -235,7 +237,7 @@ class HorizonProblem:
         from the node, as the Procedure's dense check integrates; 2, the default, is the midpoint).
         An unactuated velocity (the ASV's sway) is smooth across the nodes and peaks between them
         by ~|v''| h^2 / 8 (up to ~1% of its scale): its rows are SPEC's exact bounds. An actuated
-        one keeps half the nodes' margin (the module docstring says why). Not at a zero bound (the
+        one keeps half of ``bound_margin`` (the module docstring says why). Not at a zero bound (the
         ASV's u >= 0): the auxiliary control's turns in place dip below it between the nodes by
         ~2e-5 m/s through the m22 v r coupling of the ASV's surge, so the extended backup would
         not be a feasible point."""

@@ -90,3 +90,5 @@ resource_particles.yaml: "resource_particles.yaml: cno.particles: the ndp case q
 resource_grid.yaml: "resource_grid.yaml: geometry.grid_cell: the ndp case quick/uwv needs an estimated"
 resource_dsp.yaml: "resource_dsp.yaml: dsp.n: the dsp case quick/uwv needs an estimated"
 align_within_above_success.yaml: "overrides.procedure.align_within: must lie in"
+bound_tolerance_below_feas_tol.yaml: "overrides.problem.bound_tolerance: must be at least cno.feas_tol = 1e-06, got 1e-07"
+bound_tolerance_negative.yaml: "overrides.problem.bound_tolerance:"
