@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, Point
 
@@ -119,13 +119,18 @@ def squares(draw, n_max=4):
 
 @settings(max_examples=150, deadline=None)
 @given(a=point, b=point, obs=squares())
+# two squares sharing an edge, the segment along it: inside their union, so not visible (found by
+# hypothesis in CI against an older check that looked at each square on its own)
+@example(a=(0.0, 1.0), b=(1.0, 1.0), obs=[square(0.0, 0.0, 1.0), square(0.0, 1.0, 1.0)])
 def test_visibility_symmetric_and_exact(a, b, obs):
     inflated = [shapely.Polygon(o) for o in obs]
     v_ab = segment_visible(a, b, inflated)
     assert v_ab == segment_visible(b, a, inflated)
-    # against an independent check: the segment meets no obstacle interior
+    # against an independent check: the segment meets no interior of the obstacles' union (the
+    # obstacle region; touching obstacles share their common edge as interior)
     geom = LineString([a, b]) if a != b else Point(a)
-    meets = any(geom.intersects(p) and not geom.touches(p) for p in inflated)
+    region = shapely.union_all(inflated)
+    meets = geom.intersects(region) and not geom.touches(region)
     assert v_ab == (not meets)
 
 
