@@ -186,14 +186,15 @@ class HorizonProblem:
         # (4c) between the nodes: only for a velocity whose rate depends on the state; one whose
         # rate depends on the input alone (the UWV's wheel speeds when params.d = 0) is affine in time under the
         # zero-order-hold input, so its node rows bound it on the whole sub-step
-        self.mid_j = [j for j in range(self.nv)
-                      if (mode == "all" or (mode == "unactuated" and j not in V.tracked)) and self._rate_depends_on_state(j)]
-        if self.n_between == 1:
-            self.mid_j = []
+        on_state = self._rates_depend_on_state()
+        self.mid_j = [j for j in range(self.nv) if self.n_between > 1 and on_state[j]
+                      and (mode == "all" or (mode == "unactuated" and j not in V.tracked))]
+        #: RK4 steps per sub-step that the rows between the nodes sample (1: none)
+        self.n_sub = self.n_between if self.mid_j else 1
         # at the nodes: the feasibility tolerance inside every non-zero bound; an actuated velocity
         # whose rate depends on the state (the ASV's surge and yaw rate) keeps bound_margin there
         # and half of it at the samples between them (the module docstring says why)
-        self.margin_j = [max(self.btol, self.bm) if (j in V.tracked and self._rate_depends_on_state(j)) else self.btol
+        self.margin_j = [max(self.btol, self.bm) if (j in V.tracked and on_state[j]) else self.btol
                          for j in range(self.nv)]
         self.mid_margin_j = [0.5 * self.bm if j in V.tracked else 0.0 for j in range(self.nv)]
         # (4e) for a velocity whose rest value lies on one of its bounds (the ASV's surge,
@@ -224,12 +225,12 @@ class HorizonProblem:
         q["on_f"], q["on_v"] = p[o + 5], p[o + 6]
         return q
 
-    def _rate_depends_on_state(self, j: int) -> bool:
-        """Whether velocity j's rate depends on the state (structurally, in the vehicle's model)."""
+    def _rates_depend_on_state(self) -> list[bool]:
+        """Per velocity, whether its rate depends on the state (structurally, in the vehicle's model)."""
         V = self.vehicle
         z, tau = ca.SX.sym("z", V.nx), ca.SX.sym("tau", V.m)
-        rate = V.rhs([z[i] for i in range(V.nx)], [tau[i] for i in range(V.m)], ca)[3 + j]
-        return bool(ca.depends_on(ca.SX(rate), z))
+        rates = V.rhs([z[i] for i in range(V.nx)], [tau[i] for i in range(V.m)], ca)[3:]
+        return [bool(ca.depends_on(ca.SX(r), z)) for r in rates]
 
     def _mid_rows(self, samples: list) -> list:
         """(4c) between the nodes of a sub-step, at each of its ``between_samples - 1`` interior
@@ -342,7 +343,6 @@ class HorizonProblem:
         q = self._unpack(p)
         f_scale = q["f_scale"]
         tau_max = V.tau_max
-        mid = bool(self.mid_j)
         z = [q["z0"][i] for i in range(nx)]
         res = []  # Gauss-Newton residuals
         g_vel, g_obs = [], []
@@ -351,10 +351,9 @@ class HorizonProblem:
         for k in range(K):
             xk = [x[k * m + j] for j in range(m)]
             tau = [xk[j] * tau_max[j] for j in range(m)]
-            z, z_mid = _rk4_full_and_half(V, z, tau, self.h, self.n_between if mid else 1)
+            z, z_mid = _rk4_and_samples(V, z, tau, self.h, self.n_sub)
             zs.append(ca.vertcat(*z))
-            if mid:
-                g_vel += self._mid_rows(z_mid)  # (4c) between the nodes (SPEC §3 rev. 2)
+            g_vel += self._mid_rows(z_mid)  # (4c) between the nodes (SPEC §3 rev. 2)
             res += self._node_residuals(z, q["tgt"]) + self._input_residuals(xk, x_prev)
             if self.kind == "terminal":
                 res += self._heading_residuals(z[2], q["tgt"], self.h)
@@ -574,7 +573,7 @@ def buffered_call(maps: dict, key, make, N: int, args: list[np.ndarray], shapes:
     return outs
 
 
-def _rk4_full_and_half(V: Vehicle, z: list, tau: list, h: float, samples: int):
+def _rk4_and_samples(V: Vehicle, z: list, tau: list, h: float, samples: int):
     """The RK4 step of h from z with input tau, and the states at the ``samples - 1`` interior
     sample instants of the sub-step, by successive RK4 steps of h / samples from z (as the
     Procedure's dense check integrates them; the first shares the full step's first stage):

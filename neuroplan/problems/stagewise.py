@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from .codegen import compiled_nlpsol
-from .horizon import HorizonProblem, _rk4_full_and_half
+from .horizon import HorizonProblem, _rk4_and_samples
 
 
 class StagewiseProblem:
@@ -111,11 +111,10 @@ class StagewiseProblem:
         up = [zt[nx + j] for j in range(m)]
         uk = [u[j] for j in range(m)]
         tau = [uk[j] * V.tau_max[j] for j in range(m)]
-        mid = bool(P.mid_j)
-        z1, z_mid = _rk4_full_and_half(V, z, tau, P.h, P.n_between if mid else 1)
+        z1, z_mid = _rk4_and_samples(V, z, tau, P.h, P.n_sub)
         nxt = ca.vertcat(*z1, u)
         res_u = P._input_residuals(uk, up)
-        rows_mid = P._mid_rows(z_mid) if mid else []
+        rows_mid = P._mid_rows(z_mid)
         F0 = ca.Function("stage0", [zt, u, p], [nxt, ca.vertcat(*res_u), ca.vertcat(*rows_mid)])
         res_n = P._node_residuals(z, q["tgt"])
         if P.kind == "terminal":

@@ -33,6 +33,7 @@ import numba as nb
 import numpy as np
 
 from .codegen import FAST_FLAGS, compiled
+from .horizon import _rk4_and_samples, buffered_call
 
 #: gcc flags of the stage Hessians (see StageDerivatives)
 HESSIAN_FLAGS = ("-O0", "-ffp-contract=off")
@@ -153,7 +154,6 @@ class StageDerivatives:
     batched over candidates (M, n) like :meth:`HorizonProblem.derivs` / ``hessian``."""
 
     def __init__(self, P):
-        from .horizon import _rk4_full_and_half
 
         self.P = P
         V = P.vehicle
@@ -167,9 +167,8 @@ class StageDerivatives:
         xk = [y[nx + j] for j in range(m)]
         xp = [y[nx + m + j] for j in range(m)]
         tau = [xk[j] * V.tau_max[j] for j in range(m)]
-        mid = bool(P.mid_j)
-        z1, z_mid = _rk4_full_and_half(V, z, tau, P.h, P.n_between if mid else 1)
-        rows_mid = P._mid_rows(z_mid) if mid else []
+        z1, z_mid = _rk4_and_samples(V, z, tau, P.h, P.n_sub)
+        rows_mid = P._mid_rows(z_mid)
         res = P._node_residuals(z1, q["tgt"]) + P._input_residuals(xk, xp)
         if P.kind == "terminal":
             res += P._heading_residuals(z1[2], q["tgt"], P.h)
@@ -250,7 +249,6 @@ class StageDerivatives:
         """``fns[name]`` mapped over N stages (arguments (N, k); the parameter vector, the
         second argument, shared), through a zero-copy buffer; outputs (N, *shape) in CasADi's
         column-major order (callers transpose matrices)."""
-        from .horizon import buffered_call
         fn = self.fns[name]
         return buffered_call(self._maps, (name, N), lambda: fn.map(f"{name}_{N}", "serial", N, [1], []), N, args, shapes)
 
