@@ -24,10 +24,10 @@ problem:
   # at the nodes, as a fraction of each velocity's scale: a point feasible to the tolerance keeps the
   # exact bound there, which the Procedure and the verifier check to 1e-9 (zero bounds: none)
   bound_tolerance: 1.0e-6
-  # actuated velocities whose rates depend on the state (the ASV's surge and yaw rate) backed off by this at
-  # the nodes and by half of it at the samples between them, so that they hold between the nodes too (SPEC §3
-  # rev. 2 "by a margin"); a back-off of SPEC's bounds, unfinished work (see problems/horizon.py)
-  bound_margin: 6.0e-4
+  # actuated velocities whose rates depend on the state (the ASV's surge and yaw rate) held this far inside
+  # their bounds at the samples between the nodes (not at the nodes), so that they hold at the dense check's
+  # samples too (SPEC §3 rev. 2 "by a margin"; measured in problems/horizon.py and the README)
+  bound_margin: 1.0e-3
   S: 5.0                       # input-rate weight of J, problem (4) (SPEC §3 rev. 2; README: the trade-off)
   S_terminal: 5.0              # input-rate weight of problem (5) (SPEC: J's term only; README: the trade-off)
   rest_band: 1.5e-6            # (4e) one-sided for a velocity at rest on its bound (ASV surge): 0 <= u_K / s <= this (> 2 neuro.margin)
@@ -37,9 +37,13 @@ problem:
   derivatives: stages
   # (4c) between the nodes, for the velocities whose rate depends on the state (the ASV's; the UWV's wheel
   # speeds, with params.d = 0, are affine in time within a sub-step): none | unactuated | all, at
-  # between_samples - 1 interior samples of every sub-step (2: the midpoint; 1: no rows between the nodes)
+  # between_samples - 1 interior samples of every sub-step (3: at h/3 and 2h/3; 2: the midpoint; 1: none)
   between_bounds: all
-  between_samples: 2
+  between_samples: 3
+  # the rows of a sub-step's samples as one smooth max per velocity and side, of this sharpness (of the scaled
+  # rows; it adds at most ln(samples - 1)/this inside the bound): rows at samples sharing one input are nearly
+  # dependent where a bound is ridden (problems/horizon.py); 0: one row per sample
+  between_sharpness: 2000.0
 neuro:
   rho: 100.0                   # augmented-Lagrangian penalty (on scaled constraints), initial value
   rho_max: 1000.0              # adaptive rho: upper limit

@@ -177,17 +177,24 @@ def _short(vname: str, K: int = 3, **params):
     return make_vehicle(vehicle_from_dict(d, "test"))
 
 
-@pytest.mark.parametrize("samples", [2, 4])
-def test_rows_between_the_nodes_are_the_dense_checks_samples(samples):
+@pytest.mark.parametrize("samples,sharpness", [(2, None), (3, None), (4, None), (3, 0.0), (4, 0.0)])
+def test_rows_between_the_nodes_are_the_dense_checks_samples(samples, sharpness):
     """(4c) between the nodes: none for the UWV (wheel-speed rates set by the torques alone, so
     affine in time within a sub-step: the dense samples stay between the nodes' values), and for
     the ASV exactly the states the Procedure's dense check integrates (RK4 steps of h / samples
-    from each node), with the margins of problem.bound_margin on the actuated ones."""
+    from each node), with problem.bound_margin inside the actuated ones' bounds there (the nodes
+    keep SPEC's bounds, the feasibility tolerance inside): one row per sample with
+    problem.between_sharpness = 0, else per sub-step one row per velocity and side, the smooth
+    max of the samples' rows (at least their max, by at most ln(n)/beta more)."""
     from neuroplan.planners.procedure import SafetyChecker
     rng = np.random.default_rng(3)
     for vname in ("uwv", "asv"):
         V = _short(vname)
         cfg = dict(D["problem"], jit=False, between_samples=samples)
+        if sharpness is not None:
+            cfg["between_sharpness"] = sharpness
+        beta = float(cfg["between_sharpness"])
+        joined = beta > 0 and samples > 2  # one smooth-max row per velocity and side per sub-step
         P = HorizonProblem(V, cfg, D["geometry"]["beta"], "navigate")
         P0 = HorizonProblem(V, dict(cfg, between_bounds="none"), D["geometry"]["beta"], "navigate")
         pv = _pack(P, V, _cells())
@@ -206,9 +213,13 @@ def test_rows_between_the_nodes_are_the_dense_checks_samples(samples):
                 assert np.all((d >= lo) & (d <= hi))  # affine between the nodes
             continue
         assert P.mid_j == [0, 1, 2]
+        # the nodes keep SPEC's bounds, with the feasibility tolerance inside (no margin there)
+        assert P.margin_j == [D["problem"]["bound_tolerance"]] * V.nv
+        assert P.mid_margin_j == [D["problem"]["bound_margin"], 0.0, D["problem"]["bound_margin"]]
         # per sample: u (upper only: u >= 0 is a zero bound), v (both), r (both)
         per = 5
-        assert P.n_g - P0.n_g == P.K * (samples - 1) * per
+        rows_k = per if joined else (samples - 1) * per
+        assert P.n_g - P0.n_g == P.K * rows_k
         _, g, _ = P.fgh(X, pv)
         bm = D["problem"]["bound_margin"]
         for x, gi in zip(X, g, strict=True):
@@ -217,25 +228,31 @@ def test_rows_between_the_nodes_are_the_dense_checks_samples(samples):
             d = ch.dense_positions(pv[:V.nx], taus, zs)[:-1, 3:].reshape(P.K, samples, V.nv)[:, 1:]
             want = []
             for k in range(P.K):
-                for q in range(samples - 1):
-                    u, v, r = d[k, q]
-                    want += [(u - V.nu_max[0]) / s[0] + 0.5 * bm,
-                             (v - V.nu_max[1]) / s[1], (V.nu_min[1] - v) / s[1],
-                             (r - V.nu_max[2]) / s[2] + 0.5 * bm, (V.nu_min[2] - r) / s[2] + 0.5 * bm]
+                at = np.array([[(u - V.nu_max[0]) / s[0] + bm, (v - V.nu_max[1]) / s[1], (V.nu_min[1] - v) / s[1],
+                                (r - V.nu_max[2]) / s[2] + bm, (V.nu_min[2] - r) / s[2] + bm]
+                               for u, v, r in d[k]])  # (samples - 1, per)
+                if joined:
+                    mx = at.max(axis=0)
+                    sm = mx + np.log(np.exp(beta * (at - mx)).sum(axis=0)) / beta
+                    assert np.all(sm >= mx) and np.all(sm <= mx + np.log(samples - 1) / beta + 1e-15)
+                    want += list(sm)
+                else:
+                    want += list(at.ravel())
             # the rows of sub-step k precede node k+1's (2 per velocity) in g (HorizonProblem._build's order)
-            rows_k = (samples - 1) * per
             got = np.concatenate([gi[k * (rows_k + 2 * V.nv):k * (rows_k + 2 * V.nv) + rows_k] for k in range(P.K)])
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
 
 
 def test_a_uwv_with_its_centre_of_mass_off_the_axle_gets_rows_between_the_nodes():
     """With params.d != 0 the UWV's wheel-speed rates depend on the state (the c psi' w coupling),
-    so they are no longer affine within a sub-step: the rows between the nodes and the margin of
-    the ASV's actuated velocities apply to them too."""
+    so they are no longer affine within a sub-step: the rows between the nodes, with the margin of
+    the ASV's actuated velocities there, apply to them too."""
     cfg = dict(D["problem"], jit=False)
     P0 = HorizonProblem(_short("uwv"), cfg, D["geometry"]["beta"], "navigate")
     V = _short("uwv", d=0.03)
     P = HorizonProblem(V, cfg, D["geometry"]["beta"], "navigate")
     assert P0.mid_j == [] and P.mid_j == [0, 1]
-    assert P.margin_j == [D["problem"]["bound_margin"]] * 2
-    assert P.n_g - P0.n_g == P.K * (cfg["between_samples"] - 1) * 4
+    assert P.margin_j == [D["problem"]["bound_tolerance"]] * 2
+    assert P.mid_margin_j == [D["problem"]["bound_margin"]] * 2
+    # one smooth-max row per wheel speed and side per sub-step (problem.between_sharpness > 0)
+    assert P.n_g - P0.n_g == P.K * 4

@@ -26,7 +26,7 @@ Solvers, in one process, one after another, on every problem:
 
 Every result is judged by the same test: feasible when the max scaled violation of the
 returned point on the problem's own constraints is <= ``cno.feas_tol`` (1e-6) for every
-solver, on SPEC's exact bounds (today's vehicle YAML and ``problem.bound_margin``, see
+solver, on SPEC's exact bounds at the nodes (today's vehicle YAML; ``problem.bound_margin`` between them, see
 ``harness.apply_settings``). It is scored by the unscaled objective J; the gap is
 (J - J_best) / max(|J_best|, 1), J_best the best feasible J any solver that ran found on
 that problem. bench.csv also has the point's ``violation`` and ``kkt``, its KKT residual with
@@ -101,12 +101,14 @@ def fairness_note(df: pd.DataFrame, bank_problems: list) -> str:
     tol = float(d["cno"]["feas_tol"])
     bm = float(d["problem"]["bound_margin"])
     bt = float(d["problem"]["bound_tolerance"])
+    sb = int(d["problem"]["between_samples"])
     n_d = sum(1 for p in bank_problems if bank_duals(p) is not None)
     text = (f"Every solver is judged by one feasibility tolerance: a returned point is feasible when its max "
             f"scaled violation (g^+ and |h| of the problem's own constraints) is <= {tol:g} (`cno.feas_tol`), on "
             f"today's bounds (the velocity bounds of configs/vehicles, SPEC's, with the feasibility tolerance taken "
             f"inside the non-zero ones at the nodes, `problem.bound_tolerance` = {bt:g}, and the ASV's surge and yaw "
-            f"rate backed off by `problem.bound_margin` = {bm:g}), whatever the bank was recorded with. "
+            f"rate held `problem.bound_margin` = {bm:g} inside their bounds at the {sb - 1} samples inside every "
+            f"sub-step, `problem.between_samples` = {sb}), whatever the bank was recorded with. "
             "gap = (J - J_best) / max(|J_best|, 1), J the unscaled objective and J_best the best feasible J of "
             "the solvers that ran on that problem. `violation` is the returned point's max scaled violation; "
             "`kkt` its KKT residual (max of the natural residual of the Lagrangian over the box, the violation "

@@ -303,7 +303,7 @@ SOLVER_SECTIONS = ("neuro", "cno", "ipopt")
 
 
 #: keys of the problem section that set the bounds (4c)/(4e) back-offs, taken from today's defaults
-BOUND_KEYS = ("bound_tolerance", "bound_margin", "between_bounds", "between_samples")
+BOUND_KEYS = ("bound_tolerance", "bound_margin", "between_bounds", "between_samples", "between_sharpness")
 
 
 def apply_settings(resolved: dict, settings: dict) -> dict:

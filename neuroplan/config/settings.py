@@ -56,6 +56,7 @@ class ProblemSettings:
     S_terminal: float
     between_bounds: str
     between_samples: int
+    between_sharpness: float
     rest_band: float
     derivatives: str
 
@@ -232,6 +233,7 @@ _RANGES = {
     "geometry.waypoint_radius_max": (0.0, MAX_COORD), "geometry.waypoint_radius_factor": (0.0, MAX_COORD),
     "neuro.nu_up": (1.0, 1e6), "problem.S": (0.0, 1e6), "problem.S_terminal": (0.0, 1e6),
     "problem.bound_tolerance": (0.0, 0.1), "problem.bound_margin": (0.0, 0.1),
+    "problem.between_sharpness": (0.0, 1e8),
 }
 
 

@@ -65,8 +65,8 @@ class SafetyChecker:
         self.V, self.samples = vehicle, int(samples)
         #: non-zero velocity bounds between the nodes hold to this fraction of each velocity's
         #: scale (the feasibility tolerance: problem (4) constrains the nodes, with the tolerance
-        #: inside every non-zero bound and a margin on the ASV's surge and yaw rate, and
-        #: between_samples - 1 samples inside every sub-step where a rate depends on the state);
+        #: inside every non-zero bound, and between_samples - 1 samples inside every sub-step where
+        #: a rate depends on the state, with a margin on the ASV's surge and yaw rate there);
         #: the nodes themselves, which are what gets executed, hold to rounding (NODE_BOUND_TOL,
         #: as the verifier)
         self.bound_tol = float(bound_tol)

@@ -32,9 +32,10 @@ LARGE_FLAGS = ("-O1", "-march=native", "-ffp-contract=off")
 #: above this, not even -O1 pays: the ASV's K = 40 derivatives (33 MB of C) took gcc -O1
 #: 20 GB of memory, and at -O0 (67 s, 6.8 GB) ran slower than CasADi's interpreter (35
 #: against 23 ms for 10 candidates), so such functions stay interpreted. Below it: the ASV's
-#: K = 20 Hessian of the Lagrangian (20.0 MB of C) took gcc -O1 165 s and 4.5 GB and runs
-#: 13.5x faster than the interpreter (0.40 against 5.4 ms, the same numbers)
-HUGE_SOURCE_BYTES = 24_000_000
+#: K = 20 Hessian of the Lagrangian (20.0 MB of C with the midpoint rows) took gcc -O1 165 s
+#: and 4.5 GB and runs 13.5x faster than the interpreter (0.40 against 5.4 ms, the same
+#: numbers); with two rows inside every sub-step (problem.between_samples = 3) it is 27 MB
+HUGE_SOURCE_BYTES = 32_000_000
 
 
 def _cpu_id() -> str:

@@ -20,18 +20,23 @@ with every constraint scaled to unit size:
   depend on the state and the UWV is treated like the ASV) is affine in time under the zero-order-hold input, so its node rows bound the whole
   sub-step and it needs nothing more. A velocity whose rate depends on the state (all three
   of the ASV's) gets the same rows at ``problem.between_samples`` - 1 interior samples of
-  every sub-step (default 2: the midpoint, where a smooth velocity peaks), RK4 steps of
-  h / between_samples from node k sharing its first stage (``problem.between_bounds``: all
-  (default), unactuated, none). The ASV's actuated ones (surge, yaw rate) also keep a margin,
-  ``problem.bound_margin`` = 6e-4 of the scale on their non-zero bounds at the nodes and half
-  of ``bound_margin`` at the samples between them: their rate jumps with the input at every node, so a
-  bound ridden at the samples is overshot just after a node (with the rows at the exact
-  bounds, on 9 ASV bank problems: by up to 2.2e-5 of the surge's scale with the midpoint
-  rows (between_samples = 2); 8.7e-6 with between_samples = 4; below 1e-6 only with the dense
-  check's 10, which
-  made CNO 3x slower and left its KKT residual at 1-2e-6 on 3 of 9 problems; README, "Velocity
-  bounds at and between the nodes").
-  This margin is a back-off of SPEC's bounds, unfinished work. A zero bound (the ASV's u >= 0,
+  every sub-step (default 3: at h/3 and 2h/3), RK4 steps of h / between_samples from node k
+  sharing its first stage (``problem.between_bounds``: all (default), unactuated, none); at
+  those samples the ASV's actuated ones (surge, yaw rate) are held ``problem.bound_margin`` =
+  1e-3 of the scale inside their non-zero bounds (SPEC §3 rev. 2: "by a margin"), while the
+  nodes keep SPEC's exact bounds. Why a margin: their rate jumps with the input at every node,
+  so a velocity that rides its bound at a node bulges above it within a neighbouring
+  sub-step, before or after the node, where the dense check's 10 samples see it. Measured
+  with CNO on the bank's 64 ASV problems (the 40 of the main set and the 24 hard ones;
+  README, "Velocity bounds at and between the nodes"): with the node rows exact, the
+  midpoint rows alone (between_samples = 2) let the surge overshoot by up to 5e-4 of its
+  scale with a midpoint margin of 1e-4 and 4.2e-4 with 3e-4 (the peak lay between the
+  midpoint and the next node, on d-asv-away1-k006), and the former design (a margin of 6e-4
+  at the nodes too, half of it at the midpoint) by 1.1e-4 on the same problem; two interior
+  samples with the margin 1e-3 kept every dense sample within the bound on all 64, at 1.4x
+  CNO's time with the midpoint rows. The margin only tightens rows between the nodes, which
+  SPEC's (4c) leaves to the implementer; what gets executed, the nodes, keeps the exact
+  bounds. A zero bound (the ASV's u >= 0,
   where rest must stay feasible) has neither a tolerance inside nor rows between the nodes
   (the auxiliary control's turns in place dip below it between the nodes by ~2e-5 m/s, and
   the extended backup must stay a feasible point); the Procedure's dense check does not
@@ -181,6 +186,7 @@ class HorizonProblem:
         if mode not in ("none", "unactuated", "all"):
             raise ValueError(f"problem.between_bounds must be none, unactuated or all, got {mode!r}")
         self.n_between = int(c["between_samples"])
+        self.between_beta = float(c["between_sharpness"])
         if self.n_between < 1:
             raise ValueError(f"problem.between_samples must be at least 1, got {self.n_between}")
         # (4c) between the nodes: only for a velocity whose rate depends on the state; one whose
@@ -191,12 +197,11 @@ class HorizonProblem:
                       and (mode == "all" or (mode == "unactuated" and j not in V.tracked))]
         #: RK4 steps per sub-step that the rows between the nodes sample (1: none)
         self.n_sub = self.n_between if self.mid_j else 1
-        # at the nodes: the feasibility tolerance inside every non-zero bound; an actuated velocity
-        # whose rate depends on the state (the ASV's surge and yaw rate) keeps bound_margin there
-        # and half of it at the samples between them (the module docstring says why)
-        self.margin_j = [max(self.btol, self.bm) if (j in V.tracked and on_state[j]) else self.btol
-                         for j in range(self.nv)]
-        self.mid_margin_j = [0.5 * self.bm if j in V.tracked else 0.0 for j in range(self.nv)]
+        # at the nodes: SPEC's bounds with the feasibility tolerance inside every non-zero one; at
+        # the samples between them, an actuated velocity whose rate depends on the state (the
+        # ASV's surge and yaw rate) is held bound_margin inside (the module docstring says why)
+        self.margin_j = [self.btol] * self.nv
+        self.mid_margin_j = [self.bm if (j in V.tracked and on_state[j]) else 0.0 for j in range(self.nv)]
         # (4e) for a velocity whose rest value lies on one of its bounds (the ASV's surge,
         # u >= 0): an equality u_K = 0 met to a tolerance lands on either side of the bound,
         # so it is written one-sided instead: the bound row at K stays and the rest becomes
@@ -233,25 +238,37 @@ class HorizonProblem:
         return [bool(ca.depends_on(ca.SX(r), z)) for r in rates]
 
     def _mid_rows(self, samples: list) -> list:
-        """(4c) between the nodes of a sub-step, at each of its ``between_samples - 1`` interior
-        samples (the states ``samples``, lists of components; RK4 steps of h / between_samples
-        from the node, as the Procedure's dense check integrates; 2, the default, is the midpoint).
+        """(4c) between the nodes of a sub-step, over its ``between_samples - 1`` interior samples
+        (the states ``samples``, lists of components; RK4 steps of h / between_samples from the
+        node, as the Procedure's dense check integrates; 2 is the midpoint, 3 the default).
+
+        One row per velocity and bound side and sub-step: the smooth max (sharpness
+        ``problem.between_sharpness`` = beta, of the scaled rows) of its rows at the samples. It
+        is at least their max, so it keeps every sample inside (by at most ln(n)/beta more, n
+        samples); one row where several would be active together on a ridden bound (the samples
+        of one sub-step share one input, so their rows are nearly dependent there and the
+        multipliers are not unique: CNO's polish crept without settling). beta = 0, or a
+        single sample: one row per sample.
         An unactuated velocity (the ASV's sway) is smooth across the nodes and peaks between them
-        by ~|v''| h^2 / 8 (up to ~1% of its scale): its rows are SPEC's exact bounds. An actuated
-        one keeps half of ``bound_margin`` (the module docstring says why). Not at a zero bound (the
+        by ~|v''| h^2 / 8 (up to ~1% of its scale): its rows are SPEC's bounds. An actuated
+        one is held ``bound_margin`` inside its bounds (the module docstring says why). Not at a zero bound (the
         ASV's u >= 0): the auxiliary control's turns in place dip below it between the nodes by
         ~2e-5 m/s through the m22 v r coupling of the ASV's surge, so the extended backup would
         not be a feasible point."""
         V, s = self.vehicle, self.vehicle.nu_scale
-        rows = []
+        per_sample = []
         for zs in samples:
+            rows = []
             for j in self.mid_j:
                 bmid = self.mid_margin_j[j]
                 if V.nu_max[j] != 0.0:
                     rows.append((zs[3 + j] - V.nu_max[j]) / s[j] + bmid)
                 if V.nu_min[j] != 0.0:
                     rows.append((V.nu_min[j] - zs[3 + j]) / s[j] + bmid)
-        return rows
+            per_sample.append(rows)
+        if len(per_sample) <= 1 or self.between_beta <= 0:
+            return [r for rows in per_sample for r in rows]
+        return [_smax([rows[i] for rows in per_sample], self.between_beta) for i in range(len(per_sample[0]))]
 
     def _node_residuals(self, z, tgt) -> list:
         """J's position and velocity residuals at a node k = 1..K (weight h)."""
@@ -286,10 +303,9 @@ class HorizonProblem:
         for j in range(self.nv):
             if last and j in self.rest_eq:
                 continue  # nu_Kj = 0 is an equality of (4e): its bound rows are redundant
-            # (4c) with the feasibility tolerance inside the bound (bound_tolerance, relative to s_j;
-            # bound_margin for the ASV's surge and yaw rate), so that a candidate accepted at that
-            # tolerance still keeps SPEC's exact bound (a zero bound, such as the ASV's u >= 0, has
-            # none: rest stays feasible)
+            # (4c) with the feasibility tolerance inside the bound (bound_tolerance, relative to s_j),
+            # so that a candidate accepted at that tolerance still keeps SPEC's exact bound (a zero
+            # bound, such as the ASV's u >= 0, has none: rest stays feasible)
             bu = self.margin_j[j] if V.nu_max[j] != 0 else 0.0
             bl = self.margin_j[j] if V.nu_min[j] != 0 else 0.0
             rows += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
