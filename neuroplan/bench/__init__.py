@@ -89,6 +89,12 @@ from .scaling import (
 )
 
 
+def _huge_mb() -> float:
+    """The size above which generated C stays interpreted (problems.codegen.HUGE_SOURCE_BYTES), MB."""
+    from ..problems import codegen
+    return codegen.HUGE_SOURCE_BYTES / 1e6
+
+
 def _record(quick: bool, log) -> Bank:
     return build_bank(QUICK_RUNS, log) if quick else build_bank(BANK_RUNS, log, hard_runs=HARD_RUNS)
 
@@ -261,8 +267,8 @@ def bench_command(out: Path, quick: bool = False, rebuild_bank: bool = False, sc
             text += ["", "Generated C (`codegen.csv`): per vehicle, horizon and solver family, the largest source "
                      "generated for the scaling study's problems (cno: the problem's functions, f/g/h, the rollout, CNO's "
                      "derivatives and its polish's Hessian, stage by stage under `problem.derivatives: stages`; ipopt: "
-                     "IPOPT's on the single-shooting form; fatrop: FATROP's on the stage-wise form). Sources above 24 MB "
-                     "are not compiled (they run interpreted).", "",
+                     "IPOPT's on the single-shooting form; fatrop: FATROP's on the stage-wise form). Sources above "
+                     f"{_huge_mb():g} MB are not compiled (they run interpreted).", "",
                      _fmt_table(cg)]
         if len(e2e):
             text += ["", "## End-to-end NDP runs", "", _fmt_table(e2e)]

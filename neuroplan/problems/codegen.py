@@ -34,7 +34,8 @@ LARGE_FLAGS = ("-O1", "-march=native", "-ffp-contract=off")
 #: against 23 ms for 10 candidates), so such functions stay interpreted. Below it: the ASV's
 #: K = 20 Hessian of the Lagrangian (20.0 MB of C with the midpoint rows) took gcc -O1 165 s
 #: and 4.5 GB and runs 13.5x faster than the interpreter (0.40 against 5.4 ms, the same
-#: numbers); with two rows inside every sub-step (problem.between_samples = 3) it is 27 MB
+#: numbers); with two samples inside every sub-step (problem.between_samples = 3) it is 30 MB
+#: (gcc -O1: 5-10 min on this machine)
 HUGE_SOURCE_BYTES = 32_000_000
 
 

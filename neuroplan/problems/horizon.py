@@ -19,10 +19,12 @@ with every constraint scaled to unit size:
   mass on the axle, ``params.d = 0`` as shipped: the torques set it; with d != 0 the rates
   depend on the state and the UWV is treated like the ASV) is affine in time under the zero-order-hold input, so its node rows bound the whole
   sub-step and it needs nothing more. A velocity whose rate depends on the state (all three
-  of the ASV's) gets the same rows at ``problem.between_samples`` - 1 interior samples of
+  of the ASV's) is also constrained at ``problem.between_samples`` - 1 interior samples of
   every sub-step (default 3: at h/3 and 2h/3), RK4 steps of h / between_samples from node k
-  sharing its first stage (``problem.between_bounds``: all (default), unactuated, none); at
-  those samples the ASV's actuated ones (surge, yaw rate) are held ``problem.bound_margin`` =
+  sharing its first stage (``problem.between_bounds``: all (default), unactuated, none), by
+  one row per bound side and sub-step, the smooth max of the samples' rows (:meth:`_mid_rows`,
+  ``problem.between_sharpness``); at those samples the ASV's actuated ones (surge, yaw rate)
+  are held ``problem.bound_margin`` =
   1e-3 of the scale inside their non-zero bounds (SPEC §3 rev. 2: "by a margin"), while the
   nodes keep SPEC's exact bounds. Why a margin: their rate jumps with the input at every node,
   so a velocity that rides its bound at a node bulges above it within a neighbouring
@@ -33,8 +35,9 @@ with every constraint scaled to unit size:
   scale with a midpoint margin of 1e-4 and 4.2e-4 with 3e-4 (the peak lay between the
   midpoint and the next node, on d-asv-away1-k006), and the former design (a margin of 6e-4
   at the nodes too, half of it at the midpoint) by 1.1e-4 on the same problem; two interior
-  samples with the margin 1e-3 kept every dense sample within the bound on all 64, at 1.4x
-  CNO's time with the midpoint rows. The margin only tightens rows between the nodes, which
+  samples with the margin 1e-3 kept every dense sample within the bound on all 64, at 1.5x
+  CNO's time with a row per sample and 1.1x with the smooth max, against the former design
+  run beside them. The margin only tightens rows between the nodes, which
   SPEC's (4c) leaves to the implementer; what gets executed, the nodes, keeps the exact
   bounds. A zero bound (the ASV's u >= 0,
   where rest must stay feasible) has neither a tolerance inside nor rows between the nodes
