@@ -92,3 +92,4 @@ resource_dsp.yaml: "resource_dsp.yaml: dsp.n: the dsp case quick/uwv needs an es
 align_within_above_success.yaml: "overrides.procedure.align_within: must lie in"
 bound_tolerance_below_feas_tol.yaml: "overrides.problem.bound_tolerance: must be at least cno.feas_tol = 1e-06, got 1e-07"
 bound_tolerance_negative.yaml: "overrides.problem.bound_tolerance:"
+between_sharpness_negative.yaml: "overrides.problem.between_sharpness:"
