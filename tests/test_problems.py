@@ -226,21 +226,23 @@ def test_rows_between_the_nodes_are_the_dense_checks_samples(samples, sharpness)
             taus = P.taus(x)
             zs = V.rollout(pv[:V.nx], taus)
             d = ch.dense_positions(pv[:V.nx], taus, zs)[:-1, 3:].reshape(P.K, samples, V.nv)[:, 1:]
-            want = []
+            want, largest = [], []
             for k in range(P.K):
                 at = np.array([[(u - V.nu_max[0]) / s[0] + bm, (v - V.nu_max[1]) / s[1], (V.nu_min[1] - v) / s[1],
                                 (r - V.nu_max[2]) / s[2] + bm, (V.nu_min[2] - r) / s[2] + bm]
                                for u, v, r in d[k]])  # (samples - 1, per)
                 if joined:
                     mx = at.max(axis=0)
-                    sm = mx + np.log(np.exp(beta * (at - mx)).sum(axis=0)) / beta
-                    assert np.all(sm >= mx) and np.all(sm <= mx + np.log(samples - 1) / beta + 1e-15)
-                    want += list(sm)
+                    want += list(mx + np.log(np.exp(beta * (at - mx)).sum(axis=0)) / beta)
+                    largest += list(mx)
                 else:
                     want += list(at.ravel())
             # the rows of sub-step k precede node k+1's (2 per velocity) in g (HorizonProblem._build's order)
             got = np.concatenate([gi[k * (rows_k + 2 * V.nv):k * (rows_k + 2 * V.nv) + rows_k] for k in range(P.K)])
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
+            if joined:  # the problem's joined rows keep every sample inside, by at most ln(n)/beta more
+                assert np.all(got >= np.array(largest) - 1e-12)
+                assert np.all(got <= np.array(largest) + np.log(samples - 1) / beta + 1e-12)
 
 
 def test_a_uwv_with_its_centre_of_mass_off_the_axle_gets_rows_between_the_nodes():

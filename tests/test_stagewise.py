@@ -64,15 +64,17 @@ def _same_problem(P, sw, pvec, rng):
 
 
 @pytest.mark.parametrize("K", [6])
-@pytest.mark.parametrize("mode", ["none", "unactuated", "all", "all-3"])
+@pytest.mark.parametrize("mode", ["none", "unactuated", "all", "all-3", "all-3-rows"])
 def test_short_horizons_and_every_between_mode(problems, K, mode):
     """The row bookkeeping at the shortest horizon (Tc < T: K > Tc / h = 5) and without (some of)
     the rows between the nodes, for both vehicles and both problems (the parameter vector does not depend on K)."""
     rng = np.random.default_rng(K)
     for case in CASES:
         bp, P0, res, _ = problems[case]
+        # all-3: 2 samples inside every sub-step joined by the smooth max; all-3-rows: a row per sample
         res = H.apply_settings(res, {"problem.between_bounds": mode.split("-")[0],
-                                     "problem.between_samples": 3 if mode == "all-3" else 2})
+                                     "problem.between_samples": 3 if mode.startswith("all-3") else 2,
+                                     "problem.between_sharpness": 0.0 if mode == "all-3-rows" else 2000.0})
         P, _, _ = H._Problems().get(res, bp.kind, P0.max_facets, K)
         assert P.K == K
         _same_problem(P, StagewiseProblem(P), bp.pvec, rng)

@@ -69,17 +69,19 @@ def test_recorded_problems_agree(recorded, case):
     assert np.abs(a["J_g"]).max() > 0 and np.abs(a["J_r"]).max() > 0  # not a trivial comparison
 
 
-@pytest.mark.parametrize("mode", ["none", "unactuated", "all", "all-3"])
+@pytest.mark.parametrize("mode", ["none", "unactuated", "all", "all-3", "all-3-rows"])
 @pytest.mark.parametrize("case", ["a-uwv-s0-k054", "d-asv-s1-k004"])
 def test_short_horizons_every_between_mode(recorded, case, mode):
     """K = 2 (the shortest horizon with a backup: one generic stage and the last), 3 and 5, every
-    problem.between_bounds mode (all-3: with 2 samples inside every sub-step instead of the midpoint)."""
+    problem.between_bounds mode (all: the midpoint; all-3: 2 samples inside every sub-step, joined by
+    the smooth max; all-3-rows: the same samples, a row each)."""
     bp, run = recorded[case]
     store = H._Problems()
-    samples = 3 if mode == "all-3" else 2
+    samples = 3 if mode.startswith("all-3") else 2
     for K in (2, 3, 5):
         P = _problem(store, run, bp, K, **{"problem.between_bounds": mode.split("-")[0],
-                                            "problem.between_samples": samples})
+                                            "problem.between_samples": samples,
+                                            "problem.between_sharpness": 0.0 if mode == "all-3-rows" else 2000.0})
         _agree(P, bp.pvec, np.random.default_rng(K), M=2)
 
 

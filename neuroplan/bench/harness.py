@@ -302,7 +302,7 @@ def _rng(i: int, solver: str) -> np.random.Generator:
 SOLVER_SECTIONS = ("neuro", "cno", "ipopt")
 
 
-#: keys of the problem section that set the bounds (4c)/(4e) back-offs, taken from today's defaults
+#: keys of the problem section that set the bounds (4c)/(4e) (tolerance, margin, rows between the nodes), taken from today's defaults
 BOUND_KEYS = ("bound_tolerance", "bound_margin", "between_bounds", "between_samples", "between_sharpness")
 
 
@@ -314,7 +314,7 @@ def apply_settings(resolved: dict, settings: dict) -> dict:
     Today's bounds: the velocity bounds of today's ``configs/vehicles/<name>.yaml`` (SPEC's
     exact bounds, e.g. the ASV's u >= 0) and, of today's defaults, the tolerance inside them
     ``problem.bound_tolerance``, the margin ``problem.bound_margin`` and the rows between the nodes (``problem.between_bounds``,
-    ``between_samples``), not those the bank was recorded with: the bounds do not enter the parameter vectors, so a recorded problem stays valid
+    ``between_samples``, ``between_sharpness``), not those the bank was recorded with: the bounds do not enter the parameter vectors, so a recorded problem stays valid
     under them (its warm starts may then be slightly infeasible, for every solver alike).
     Problem keys newer than the recording take today's defaults (whether the problem's rows
     then still fit the recorded multipliers is :func:`bank_misfit`'s question)."""

@@ -253,7 +253,8 @@ class HorizonProblem:
         multipliers are not unique: CNO's polish crept without settling). beta = 0, or a
         single sample: one row per sample.
         An unactuated velocity (the ASV's sway) is smooth across the nodes and peaks between them
-        by ~|v''| h^2 / 8 (up to ~1% of its scale): its rows are SPEC's bounds. An actuated
+        by ~|v''| h^2 / 8 (up to ~1% of its scale): its rows are SPEC's bounds (the smooth max
+        lies up to ln(n)/beta inside them, 3.5e-4 of the scale by default). An actuated
         one is held ``bound_margin`` inside its bounds (the module docstring says why). Not at a zero bound (the
         ASV's u >= 0): the auxiliary control's turns in place dip below it between the nodes by
         ~2e-5 m/s through the m22 v r coupling of the ASV's surge, so the extended backup would

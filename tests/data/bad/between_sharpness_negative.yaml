@@ -1,4 +1,4 @@
-# bad input: a negative sharpness of the smooth max joining the rows between the nodes (it would be a smooth min: the samples' bounds would not hold)
+# bad input: a negative sharpness of the smooth max joining the rows between the nodes (0 means a row per sample; below 0 has no meaning)
 terrains: [quick]
 vehicles: [asv]
 output: out
