@@ -26,7 +26,8 @@ problem:
   bound_tolerance: 1.0e-6
   # actuated velocities whose rates depend on the state (the ASV's surge and yaw rate) held this far inside
   # their bounds at the samples between the nodes (not at the nodes), so that they hold at the dense check's
-  # samples too (SPEC §3 rev. 2 "by a margin"; measured in problems/horizon.py and the README)
+  # samples too (SPEC §3 rev. 2 "by a margin"; measured in problems/horizon.py and the README); still a
+  # relaxation of SPEC's exact bounds between the nodes: unfinished work (0 needs the dense samples as rows)
   bound_margin: 1.0e-3
   S: 5.0                       # input-rate weight of J, problem (4) (SPEC §3 rev. 2; README: the trade-off)
   S_terminal: 5.0              # input-rate weight of problem (5) (SPEC: J's term only; README: the trade-off)

@@ -39,7 +39,7 @@ with every constraint scaled to unit size:
   CNO's time with a row per sample and 1.1x with the smooth max, against the former design
   run beside them. The margin only tightens rows between the nodes, which
   SPEC's (4c) leaves to the implementer; what gets executed, the nodes, keeps the exact
-  bounds. A zero bound (the ASV's u >= 0,
+  bounds. It is still a relaxation of SPEC's exact bounds between the nodes (unfinished work). A zero bound (the ASV's u >= 0,
   where rest must stay feasible) has neither a tolerance inside nor rows between the nodes
   (the auxiliary control's turns in place dip below it between the nodes by ~2e-5 m/s, and
   the extended backup must stay a feasible point); the Procedure's dense check does not
