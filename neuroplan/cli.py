@@ -129,12 +129,13 @@ def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and 
           rebuild_bank: bool = typer.Option(False, "--rebuild-bank", help="re-record the bank of horizon problems"),
           no_scaling: bool = typer.Option(False, "--no-scaling", help="skip the K / M scaling study and end-to-end runs"),
           solver: Optional[list[str]] = typer.Option(None, "--solver", help="run only these solvers (repeatable): "
-                                                     "cno, ipopt_warm, ipopt_multi10, slsqp_warm"),
+                                                     "cno, ipopt_warm, ipopt_multi10, slsqp_warm, "
+                                                     "fatrop_warm, fatrop_multi10"),
           settings: Optional[list[str]] = typer.Option(None, "--set", help="planner setting for every solver, "
                                                        "KEY=VALUE (repeatable), e.g. --set neuro.max_steps=15"),
           profile: bool = typer.Option(False, "--profile", help="only profile CNO on the bank (cProfile); "
                                        "writes profile.txt")) -> None:
-    """Benchmark CNO against IPOPT (warm, 10 random starts) and SLSQP on recorded horizon problems."""
+    """Benchmark CNO against IPOPT and FATROP (warm, 10 random starts) and SLSQP on recorded horizon problems."""
     from .bench import bench_command
     if out is None:  # ./results/bench holds the full default run; variants go beside it
         out = Path("results") / ("bench-quick" if quick else "bench-custom" if solver or settings else "bench")

@@ -9,6 +9,7 @@ previous solve's multipliers, any subset of solvers).
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 
@@ -294,6 +295,17 @@ def test_any_subset_of_solvers_runs_end_to_end(tiny_bank, tmp_path):
     assert not (tmp_path / "scaling.csv").exists()
     bc = pd.read_csv(tmp_path / "bank.csv")
     assert {"set", "multipliers"} <= set(bc.columns)
+
+
+def test_help_names_every_solver():
+    """``neuroplan bench --help`` lists every solver ``--solver`` takes (the FATROP rows were
+    missing from it); the help is static text, so it is checked against harness.SOLVERS."""
+    r = subprocess.run([sys.executable, "-m", "neuroplan.cli", "bench", "--help"], capture_output=True, text=True,
+                       env={**os.environ, "COLUMNS": "200"})
+    assert r.returncode == 0, r.stderr
+    text = " ".join(r.stdout.split())
+    for s in harness.SOLVERS:
+        assert s in text, s
 
 
 def test_quick_subset_keeps_a_few_of_each_set():
