@@ -164,6 +164,50 @@ def test_max_iterations_respected():
     assert s.iterations == 2
 
 
+def test_a_falling_violation_is_an_improvement():
+    """SPEC §4.2 step 6: while no feasible point is known, the global best improves as its
+    violation falls (its fitness is FEAS_OFFSET + violation, so an improvement relative to the
+    fitness, 1e-4 x 1e6, never counted); reaching feasibility counts; a feasible best improves
+    by cno.improve_tol relative to its objective, as before."""
+    cno = make_cno()
+    tol, rel = cno.feas_tol, cno.improve_tol
+    inf = FEAS_OFFSET
+    assert cno.significant(inf + 1e-3, 1e-3, np.inf, np.inf)
+    assert cno.significant(inf + 5e-4, 5e-4, inf + 1e-3, 1e-3)
+    assert not cno.significant(inf + 1e-3 * (1 - rel / 10), 1e-3 * (1 - rel / 10), inf + 1e-3, 1e-3)
+    assert cno.significant(0.5, 0.5 * tol, inf + 2 * tol, 2 * tol)
+    assert cno.significant(0.5, 0.0, inf + 1e-9 + tol, tol + 1e-9)
+    assert not cno.significant(0.5 - rel / 10, 0.0, 0.5, 0.0)
+    assert cno.significant(0.5 - 2 * rel, 0.0, 0.5, 0.0)
+
+
+def test_models_closing_in_on_the_feasible_set_are_not_stopped():
+    """Models whose runs bring the violation down round after round, all still infeasible,
+    run on to k_max (they stopped after S + 1 rounds: measured on a K = 80 problem of the
+    scaling study, whose models reached the feasible set in the fifth round); with a violation
+    that no longer falls, CNO stops after S rounds without improvement."""
+    from neuroplan.solvers.neurodynamics import NeuroResult
+
+    def stub(violations):
+        calls = iter(violations)
+
+        def run(X, pvec, lam=None, mu=None, record=False, deadline=None, max_steps=None, settle=False):
+            M = X.shape[0]
+            v = next(calls)
+            return NeuroResult(x=X.copy(), lam=np.zeros((M, 1)), mu=np.zeros((M, 0)), f=np.zeros(M),
+                               violation=np.full(M, v), residual=np.full(M, v), steps=1, evaluations=M,
+                               neuronal_time=np.ones(M), converged=np.zeros(M, bool))
+        return run
+
+    cno = make_cno(particles=3, max_iterations=10, stall_iterations=3, polish_steps=0)
+    cno.model.run = stub([1e-2 * 0.5 ** k for k in range(10)])
+    s = cno.solve(FREE, [LOCAL_WARM], np.random.default_rng(0))
+    assert s.iterations == 10 and not s.feasible
+    cno.model.run = stub([1e-2] + [1e-2] * 9)
+    s = cno.solve(FREE, [LOCAL_WARM], np.random.default_rng(0))
+    assert s.iterations == 4
+
+
 # ----------------------------------------------------------------------------- box, trace
 @pytest.mark.parametrize("metric", METRICS)
 def test_trace_and_result_stay_in_box(metric):

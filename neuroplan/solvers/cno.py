@@ -77,6 +77,21 @@ class CNO:
         fit = np.where(feas, np.minimum(f, FEAS_OFFSET), FEAS_OFFSET + np.maximum(viol, 1e-300))
         return np.where(np.isfinite(fit), fit, np.inf)  # NaN (a numerical fault) never wins
 
+    def significant(self, fit: float, viol: float, gfit: float, gviol: float) -> bool:
+        """Whether a new global best (fitness ``fit``, violation ``viol``) improves on the old
+        one (``gfit``, ``gviol``) by more than ``cno.improve_tol`` (relative), which resets the
+        stall count of SPEC §4.2 step 6. While no feasible point has been found, the global
+        best's fitness is FEAS_OFFSET + violation, so its improvement is the violation's,
+        measured relative to the violation (relative to the fitness, 1e-4 x 1e6, no fall of a
+        violation below 1 would count: CNO stopped after S + 1 iterations with its models
+        still closing in on the feasible set; measured on a K = 80 problem of the scaling study,
+        a-uwv-s0-k000, best violation 1.4e-6 when it stopped). Reaching feasibility counts."""
+        if not np.isfinite(gfit):
+            return True
+        if gviol > self.feas_tol:  # no feasible global best yet
+            return viol <= self.feas_tol or viol < gviol * (1.0 - self.improve_tol)
+        return fit < gfit - self.improve_tol * max(1.0, abs(gfit))
+
     def mutate(self, X: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
         """Wavelet mutation of the initial states (SPEC §4.2 step 5), Omega = [-1, 1]^n."""
         a = np.exp(-np.log(self.g_w) * (1.0 - k / self.k_max) ** self.zeta + np.log(self.g_w))
@@ -125,7 +140,7 @@ class CNO:
             pbest[better], pfit[better] = res.x[better], fit[better]
             ib = int(np.argmin(fit))
             if fit[ib] < gfit:
-                significant = not np.isfinite(gfit) or fit[ib] < gfit - self.improve_tol * max(1.0, abs(gfit))
+                significant = self.significant(float(fit[ib]), float(res.violation[ib]), gfit, gviol)
                 gbest, gfit, gf, gviol = res.x[ib].copy(), float(fit[ib]), float(res.f[ib]), float(res.violation[ib])
                 glam, gmu, gres = res.lam[ib].copy(), res.mu[ib].copy(), float(res.residual[ib])
                 if record and res.trace is not None:
