@@ -67,7 +67,7 @@ cno:
   particles: 10                # M
   max_iterations: 10           # k_max
   stall_iterations: 3          # S: stop after S iterations without improvement
-  improve_tol: 1.0e-4          # an improvement of the global best smaller than this (relative) does not count
+  improve_tol: 1.0e-4          # an improvement of the global best smaller than this (relative; of its violation while none is feasible) does not count
   w: 0.7298
   c1: 1.496
   c2: 1.496

@@ -11,8 +11,10 @@ optimisation re-seeds their initial states between runs:
 4. personal bests p_i, global best p_g;
 5. PSO: v_i <- w v_i + c1 r1 (p_i - x_i) + c2 r2 (p_g - x_i), x_i(0) <- P_Omega(x_i + v_i);
 6. wavelet mutation when the diversity (1/M) sum ||p_i - p_g|| falls below a threshold;
-7. stop after k_max iterations, after S iterations without improvement of the global best,
-   or when the wall-clock budget expires (then the best point found so far is returned).
+7. stop after k_max iterations, after S iterations without improvement of the global best
+   (by ``cno.improve_tol``, relative; while no feasible point is known, of its violation:
+   :meth:`CNO.significant`), or when the wall-clock budget expires (then the best point
+   found so far is returned).
 
 Each model keeps its multipliers (lam, mu) from one run to the next (a warm dual start). A
 model that has not reached its equilibrium within a run's budget of Euler steps
