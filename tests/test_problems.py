@@ -258,3 +258,42 @@ def test_a_uwv_with_its_centre_of_mass_off_the_axle_gets_rows_between_the_nodes(
     assert P.mid_margin_j == [D["problem"]["bound_margin"]] * 2
     # one smooth-max row per wheel speed and side per sub-step (problem.between_sharpness > 0)
     assert P.n_g - P0.n_g == P.K * 4
+
+
+@pytest.mark.parametrize("kind", ["navigate", "terminal"])
+def test_zero_bounds_are_held_to_the_node_checks_allowance(kind):
+    """The rows of a zero bound (the ASV's u >= 0 at the nodes k = 1..K; the UWV has none) have
+    no tolerance inside them, so :meth:`HorizonProblem.violation` weighs them by
+    bound_tolerance / ZERO_BOUND_TOL: a point within the feasibility tolerance then crosses such
+    a bound by at most ZERO_BOUND_TOL of its scale, the Procedure's node check's allowance.
+    The marked rows are exactly -u_k / s_u; every other row keeps weight 1."""
+    from neuroplan.planners.procedure import NODE_BOUND_TOL
+    from neuroplan.problems.horizon import ZERO_BOUND_TOL
+    assert ZERO_BOUND_TOL == NODE_BOUND_TOL
+    rng = np.random.default_rng(5)
+    for vname in ("uwv", "asv"):
+        V = _short(vname, K=4)
+        cfg = dict(D["problem"], jit=False)
+        P = HorizonProblem(V, cfg, D["geometry"]["beta"], kind)
+        if vname == "uwv":
+            assert not P.exact_g.any() and np.all(P.violation_weight == 1.0)
+            continue
+        assert P.exact_g.sum() == P.K
+        pv = _pack(P, V, _cells())
+        X = rng.uniform(-1, 1, (3, P.n))
+        _, g, h = P.fgh(X, pv)
+        for i, x in enumerate(X):
+            u = P.states(x, pv)[1:, 3]
+            np.testing.assert_allclose(g[i, P.exact_g], -u / V.nu_scale[0], rtol=0, atol=1e-15)
+        w = float(cfg["bound_tolerance"]) / ZERO_BOUND_TOL
+        assert np.all(P.violation_weight[P.exact_g] == w) and np.all(P.violation_weight[~P.exact_g] == 1.0)
+        tol = float(D["cno"]["feas_tol"])
+        g0 = np.full((1, P.n_g), -1.0)
+        h0 = np.zeros((1, P.n_h))
+        for cross, feasible in ((0.5 * tol, False), (0.5 * ZERO_BOUND_TOL, True)):
+            gg = g0.copy()
+            gg[0, np.flatnonzero(P.exact_g)[1]] = cross  # u_2 = -cross * s_u
+            assert (P.violation(gg, h0)[0] <= tol) == feasible
+        gg = g0.copy()
+        gg[0, np.flatnonzero(~P.exact_g)[0]] = 0.5 * tol  # a tolerance-inside row: weight 1
+        assert P.violation(gg, h0)[0] == pytest.approx(0.5 * tol)

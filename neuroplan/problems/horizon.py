@@ -40,7 +40,10 @@ with every constraint scaled to unit size:
   run beside them. The margin only tightens rows between the nodes, which
   SPEC's (4c) leaves to the implementer; what gets executed, the nodes, keeps the exact
   bounds. It is still a relaxation of SPEC's exact bounds between the nodes (unfinished work). A zero bound (the ASV's u >= 0,
-  where rest must stay feasible) has neither a tolerance inside nor rows between the nodes
+  where rest must stay feasible) has neither a tolerance inside (the feasibility test,
+  :meth:`HorizonProblem.violation`, weighs its rows by bound_tolerance / ZERO_BOUND_TOL instead,
+  so a point feasible to the tolerance crosses it by at most ZERO_BOUND_TOL = 1e-9 of its scale,
+  the node check's allowance) nor rows between the nodes
   (the auxiliary control's turns in place dip below it between the nodes by ~2e-5 m/s, and
   the extended backup must stay a feasible point); the Procedure's dense check does not
   sample it between the nodes either (it checks what the problem constrains);
@@ -315,6 +318,17 @@ class HorizonProblem:
             rows += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
         return rows
 
+    def _node_rows_exact(self, last: bool) -> list[bool]:
+        """Per row of :meth:`_node_rows` (the same order): whether it is a zero bound's row,
+        which has no tolerance inside it and is held to ZERO_BOUND_TOL instead (:meth:`violation`)."""
+        V = self.vehicle
+        flags = []
+        for j in range(self.nv):
+            if last and j in self.rest_eq:
+                continue
+            flags += [V.nu_max[j] == 0.0, V.nu_min[j] == 0.0]
+        return flags
+
     def _obstacle_row(self, z, q):
         """(4d) at a node: G(p_k) / obstacle_scale."""
         return self._G(z[0], z[1], q["A"], q["b"], q["n_c"]) / self.cfg["obstacle_scale"]
@@ -366,6 +380,7 @@ class HorizonProblem:
         z = [q["z0"][i] for i in range(nx)]
         res = []  # Gauss-Newton residuals
         g_vel, g_obs = [], []
+        exact = []  # per row of g_vel: a zero bound's row (see violation)
         zs = [ca.vertcat(*z)]
         x_prev = [q["x_prev"][j] for j in range(m)]
         for k in range(K):
@@ -373,11 +388,14 @@ class HorizonProblem:
             tau = [xk[j] * tau_max[j] for j in range(m)]
             z, z_mid = _rk4_and_samples(V, z, tau, self.h, self.n_sub)
             zs.append(ca.vertcat(*z))
-            g_vel += self._mid_rows(z_mid)  # (4c) between the nodes (SPEC §3 rev. 2)
+            rows_mid = self._mid_rows(z_mid)  # (4c) between the nodes (SPEC §3 rev. 2)
+            g_vel += rows_mid
+            exact += [False] * len(rows_mid)
             res += self._node_residuals(z, q["tgt"]) + self._input_residuals(xk, x_prev)
             if self.kind == "terminal":
                 res += self._heading_residuals(z[2], q["tgt"], self.h)
             g_vel += self._node_rows(z, k == K - 1)
+            exact += self._node_rows_exact(k == K - 1)
             g_obs.append(self._obstacle_row(z, q))
             x_prev = xk
         res_K, f_rest, g_term, h_eq, g_f, g_v = self._terminal(z, q)
@@ -391,6 +409,10 @@ class HorizonProblem:
         heq = ca.vertcat(*h_eq)
         self.n_r, self.n_g, self.n_h = r.numel(), g.numel(), heq.numel()
         self.n_gvel, self.n_gobs = len(g_vel), len(g_obs)
+        #: rows of g that are zero bounds (the ASV's u >= 0 at the nodes), and the weight of every
+        #: row in :meth:`violation`: bound_tolerance / ZERO_BOUND_TOL for those, 1 for the others
+        self.exact_g = np.array(exact + [False] * (self.n_g - len(exact)), bool)
+        self.violation_weight = np.where(self.exact_g, max(1.0, self.btol / ZERO_BOUND_TOL), 1.0)
         #: indices into g of (4f) and (4g) (the last two rows)
         self.i_gf, self.i_gv = self.n_g - 2, self.n_g - 1
         self.f_progress = ca.Function("progress", [x, p], [g_f, g_v])
@@ -569,7 +591,16 @@ class HorizonProblem:
         return taus.reshape(taus.shape[:-2] + (self.n,))
 
     def violation(self, g: np.ndarray, h: np.ndarray) -> np.ndarray:
-        """Max scaled violation per candidate: max(max g+, max |h|)."""
+        """Max scaled violation per candidate: max(max w g+, max |h|), the weight w 1 on every row
+        but a zero bound's (``exact_g``: the ASV's u >= 0 at the nodes), where it is
+        bound_tolerance / ZERO_BOUND_TOL = 1e3. Every non-zero bound has the feasibility
+        tolerance inside its row, so a point with violation <= ``cno.feas_tol`` keeps the exact
+        bound; a zero bound's row has none (rest must stay feasible), and the weight makes the
+        same test hold it to ZERO_BOUND_TOL, the Procedure's node check (before, CNO's best point
+        of a step of d-asv start 1 crossed u >= 0 by 9.6e-7 of its scale, feasible to the
+        tolerance, and the node check rejected it)."""
+        if g.shape[-1] == self.n_g and self.exact_g.any():
+            g = g * self.violation_weight
         v = np.maximum(g, 0).max(axis=-1) if g.shape[-1] else np.zeros(g.shape[:-1])
         if h.shape[-1]:
             v = np.maximum(v, np.abs(h).max(axis=-1))
@@ -613,6 +644,15 @@ def _rk4_and_samples(V: Vehicle, z: list, tau: list, h: float, samples: int):
         zq = [a + (q / 6.0) * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(zq, j1, j2, j3, j4, strict=True)]
         out.append(zq)
     return full, out
+
+
+#: a zero bound (the ASV's u >= 0) holds to this fraction of its velocity's scale in the
+#: feasibility test of :meth:`HorizonProblem.violation`: the rounding allowance of the
+#: Procedure's node check and of the verifier (planners.procedure.NODE_BOUND_TOL; a test checks
+#: they agree). Its rows have no tolerance inside them (rest must stay feasible), so a point
+#: feasible to ``cno.feas_tol`` on them could otherwise cross the bound by up to 1e-6 of its
+#: scale, which the node check rejects
+ZERO_BOUND_TOL = 1e-9
 
 
 def _smax(a: list, beta: float):
