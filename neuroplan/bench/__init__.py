@@ -103,6 +103,7 @@ def fairness_note(df: pd.DataFrame, bank_problems: list) -> str:
     """What summary.md says of the bench's judging: one tolerance, the gap, the columns, the
     warm starts."""
     from ..config import load_defaults
+    from ..problems.horizon import ZERO_BOUND_TOL
     d = load_defaults()
     tol = float(d["cno"]["feas_tol"])
     bm = float(d["problem"]["bound_margin"])
@@ -114,7 +115,9 @@ def fairness_note(df: pd.DataFrame, bank_problems: list) -> str:
             f"today's bounds (the velocity bounds of configs/vehicles, SPEC's, with the feasibility tolerance taken "
             f"inside the non-zero ones at the nodes, `problem.bound_tolerance` = {bt:g}, and the ASV's surge and yaw "
             f"rate held `problem.bound_margin` = {bm:g} inside their bounds at the {sb - 1} samples inside every "
-            f"sub-step, `problem.between_samples` = {sb}), whatever the bank was recorded with. "
+            f"sub-step, `problem.between_samples` = {sb}; the rows of a zero bound, the ASV's u >= 0 at the nodes, "
+            f"weigh {bt:g} / {ZERO_BOUND_TOL:g} in the violation, so a feasible point crosses it by at most "
+            f"{ZERO_BOUND_TOL:g} of its scale), whatever the bank was recorded with. "
             "gap = (J - J_best) / max(|J_best|, 1), J the unscaled objective and J_best the best feasible J of "
             "the solvers that ran on that problem. `violation` is the returned point's max scaled violation; "
             "`kkt` its KKT residual (max of the natural residual of the Lagrangian over the box, the violation "
