@@ -301,33 +301,22 @@ class HorizonProblem:
         qp = math.sqrt(weight * self.cfg["q_psi"])
         return [qp * (ca.cos(psi) - ca.cos(tgt[2])), qp * (ca.sin(psi) - ca.sin(tgt[2]))]
 
-    def _node_rows(self, z, last: bool) -> list:
-        """(4c) at a node k = 1..K (``last``: k = K, where (4e)'s equalities imply the rows of
-        their velocities, which are left out)."""
-        V, s = self.vehicle, self.vehicle.nu_scale
-        nu = z[3:]
-        rows = []
-        for j in range(self.nv):
-            if last and j in self.rest_eq:
-                continue  # nu_Kj = 0 is an equality of (4e): its bound rows are redundant
-            # (4c) with the feasibility tolerance inside the bound (bound_tolerance, relative to s_j),
-            # so that a candidate accepted at that tolerance still keeps SPEC's exact bound (a zero
-            # bound, such as the ASV's u >= 0, has none: rest stays feasible)
-            bu = self.margin_j[j] if V.nu_max[j] != 0 else 0.0
-            bl = self.margin_j[j] if V.nu_min[j] != 0 else 0.0
-            rows += [(nu[j] - V.nu_max[j]) / s[j] + bu, (V.nu_min[j] - nu[j]) / s[j] + bl]
-        return rows
-
-    def _node_rows_exact(self, last: bool) -> list[bool]:
-        """Per row of :meth:`_node_rows` (the same order): whether it is a zero bound's row,
-        which has no tolerance inside it and is held to ZERO_BOUND_TOL instead (:meth:`violation`)."""
+    def _node_sides(self, last: bool) -> list[tuple[int, bool, float]]:
+        """The rows of (4c) at a node k = 1..K, in order: (velocity j, upper side, its bound).
+        At ``last`` (k = K) the velocities that (4e) sets to zero are left out: the equality
+        implies their bound rows."""
         V = self.vehicle
-        flags = []
-        for j in range(self.nv):
-            if last and j in self.rest_eq:
-                continue
-            flags += [V.nu_max[j] == 0.0, V.nu_min[j] == 0.0]
-        return flags
+        return [(j, up, float(V.nu_max[j] if up else V.nu_min[j]))
+                for j in range(self.nv) if not (last and j in self.rest_eq) for up in (True, False)]
+
+    def _node_rows(self, z, last: bool) -> list:
+        """(4c) at a node k = 1..K (:meth:`_node_sides`), with the feasibility tolerance inside
+        every non-zero bound (bound_tolerance, relative to s_j), so that a candidate accepted at
+        that tolerance still keeps SPEC's exact bound; a zero bound (the ASV's u >= 0) has none,
+        so that rest stays feasible (:meth:`violation` holds it to ZERO_BOUND_TOL instead)."""
+        s, nu = self.vehicle.nu_scale, z[3:]
+        return [((nu[j] - b) if up else (b - nu[j])) / s[j] + (self.margin_j[j] if b != 0 else 0.0)
+                for j, up, b in self._node_sides(last)]
 
     def _obstacle_row(self, z, q):
         """(4d) at a node: G(p_k) / obstacle_scale."""
@@ -395,7 +384,7 @@ class HorizonProblem:
             if self.kind == "terminal":
                 res += self._heading_residuals(z[2], q["tgt"], self.h)
             g_vel += self._node_rows(z, k == K - 1)
-            exact += self._node_rows_exact(k == K - 1)
+            exact += [b == 0.0 for _, _, b in self._node_sides(k == K - 1)]
             g_obs.append(self._obstacle_row(z, q))
             x_prev = xk
         res_K, f_rest, g_term, h_eq, g_f, g_v = self._terminal(z, q)
@@ -599,7 +588,7 @@ class HorizonProblem:
         same test hold it to ZERO_BOUND_TOL, the Procedure's node check (before, CNO's best point
         of a step of d-asv start 1 crossed u >= 0 by 9.6e-7 of its scale, feasible to the
         tolerance, and the node check rejected it)."""
-        if g.shape[-1] == self.n_g and self.exact_g.any():
+        if self.exact_g.any():
             g = g * self.violation_weight
         v = np.maximum(g, 0).max(axis=-1) if g.shape[-1] else np.zeros(g.shape[:-1])
         if h.shape[-1]:
