@@ -64,8 +64,10 @@ def _sensitivities(AB, nx, m):
 
 
 @_jit
-def _project(S, Jy, stage, dest, out):
-    """Rows of single-shooting Jacobians: out[:, dest[r]] = Jy[:, r] Y_{stage[r]}, Y_k = [S_k; E_k; E_{k-1}]."""
+def _project(S, Jy, stage, dest, block, w_r, out_r, out_g, out_h, out_f):
+    """Rows of single-shooting Jacobians: row r of block ``block[r]`` (0: J_r, scaled by w_r;
+    1: J_g; 2: J_h; 3: the gradient of f_rest), at its row ``dest[r]``, is Jy[:, r] Y_{stage[r]},
+    Y_k = [S_k; E_k; E_{k-1}]; every block its own contiguous array."""
     M, R, ny = Jy.shape
     nx = S.shape[2]
     n = S.shape[3]
@@ -74,18 +76,24 @@ def _project(S, Jy, stage, dest, out):
         for r in range(R):
             k = stage[r]
             d = dest[r]
-            w = k * m
+            b = block[r]
+            out = out_r if b == 0 else (out_g if b == 1 else (out_h if b == 2 else out_f))
+            w = w_r if b == 0 else 1.0
+            w_ = k * m
             for c in range(n):
                 out[a, d, c] = 0.0
             for i in range(nx):
                 coef = Jy[a, r, i]
                 if coef != 0.0:
-                    for c in range(w):
+                    for c in range(w_):
                         out[a, d, c] += coef * S[a, k, i, c]
             for j in range(m):
-                out[a, d, w + j] = Jy[a, r, nx + j]
+                out[a, d, w_ + j] = Jy[a, r, nx + j]
                 if k:
-                    out[a, d, w - m + j] += Jy[a, r, nx + m + j]
+                    out[a, d, w_ - m + j] += Jy[a, r, nx + m + j]
+            if w != 1.0:
+                for c in range(n):
+                    out[a, d, c] *= w
 
 
 @_jit
@@ -239,8 +247,8 @@ class StageDerivatives:
         st_g = [k for k in range(K - 1) for _ in range(nc)] + [K - 1] * self.n_c_last
         dst_g = list(self.gidx_stage.ravel()) + list(self.gidx_last)
         self._row_stage = np.array(st_r + st_g + [K - 1] * (self.n_h + 1), np.int64)
-        self._row_dest = np.concatenate([np.arange(n_rt), n_rt + np.array(dst_g, int),
-                                         n_rt + P.n_g + np.arange(self.n_h + 1)]).astype(np.int64)
+        self._row_dest = np.concatenate([np.arange(n_rt), np.array(dst_g, int), np.arange(self.n_h), [0]]).astype(np.int64)
+        self._row_block = np.array([0] * n_rt + [1] * len(dst_g) + [2] * self.n_h + [3], np.int64)
         self.i_fscale = P.i_f_scale
         self.i_xprev = P.i_f_scale + 1
 
@@ -306,13 +314,13 @@ class StageDerivatives:
             r, g = e["rL"], np.empty((M, P.n_g))
             g[:, self.gidx_last] = e["cL"]
             rows = np.concatenate([e["JrL"], e["JcL"], e["JhL"], e["g_frest"][:, None, :]], axis=1)
-        out = np.empty((M, rows.shape[1], n))
-        _project(S, rows, self._row_stage, self._row_dest, out)
         nr, ng, nh = r.shape[1], P.n_g, P.n_h
-        Jr, Jg, Jh, gfr = out[:, :nr], out[:, nr:nr + ng], out[:, nr + ng:nr + ng + nh], out[:, -1]
+        w_r = np.sqrt(1.0 / fs)  # J_r of f = |r|^2 / f_scale
+        Jr, Jg, Jh, gfr = np.empty((M, nr, n)), np.empty((M, ng, n)), np.empty((M, nh, n)), np.empty((M, 1, n))
+        _project(S, rows, self._row_stage, self._row_dest, self._row_block, w_r, Jr, Jg, Jh, gfr)
         f = (np.einsum("ij,ij->i", r, r) + e["f_rest"]) / fs
-        grad = (2.0 * (r[:, None, :] @ Jr)[:, 0] + gfr) / fs
-        return {"f": f, "grad_f": grad, "J_r": Jr * np.sqrt(1.0 / fs), "g": g, "J_g": Jg, "h": e["hL"], "J_h": Jh}
+        grad = (2.0 * (r[:, None, :] @ Jr)[:, 0] / w_r + gfr[:, 0]) / fs
+        return {"f": f, "grad_f": grad, "J_r": Jr, "g": g, "J_g": Jg, "h": e["hL"], "J_h": Jh}
 
     def hessian(self, X: np.ndarray, pvec: np.ndarray, W: np.ndarray, Vh: np.ndarray) -> np.ndarray:
         """As :meth:`HorizonProblem.hessian`: the Hessian of f + w.g + v.h, (M, n, n)."""

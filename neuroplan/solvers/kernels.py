@@ -8,7 +8,12 @@ the free block per pass. numba was chosen over C generated with CasADi because t
 iteration is data dependent (active sets change the size of the factorised block), which
 CasADi's static expression graphs cannot express without a dense ``if_else`` of every
 possible set; measured on this machine the kernel replaces ~100-200 small numpy calls
-per Euler step (see ``neuroplan bench --profile``). ``cache=True`` keeps the machine code
+per Euler step (see ``neuroplan bench --profile``). The step's other per-model arithmetic is
+compiled too: the projection's data (:func:`qp_setup`), the multipliers it implies
+(:func:`qp_multipliers`), the KKT parts (:func:`kkt_parts`) and the merit (:func:`merit`), so
+a step makes a few calls instead of a few dozen numpy operations on small arrays (with the
+incremental projection below, CNO 1.25-1.4x faster on the bench's problems, measured side by
+side with the numpy version on this machine). ``cache=True`` keeps the machine code
 in ``__pycache__`` so only the first process on a machine pays the compile (a few seconds).
 
 Everything here is plain double-precision arithmetic with a fixed order of operations,
@@ -54,28 +59,6 @@ def _chol_solve(A, b, nF):
 
 
 @_jit
-def _model_value(c, B, Jg, shift, rho, s, n, ng):
-    """m(s) - m(0) = c.s + s'Bs/2 + rho/2 (||(shift + Jg s)^+||^2 - ||shift^+||^2)."""
-    v = 0.0
-    for a in range(n):
-        q = 0.0
-        for b in range(n):
-            q += B[a, b] * s[b]
-        v += c[a] * s[a] + 0.5 * s[a] * q
-    p = 0.0
-    for i in range(ng):
-        t = shift[i]
-        for a in range(n):
-            t += Jg[i, a] * s[a]
-        if t > 0.0:
-            p += t * t
-        t0 = shift[i]
-        if t0 > 0.0:
-            p -= t0 * t0
-    return v + 0.5 * rho * p
-
-
-@_jit
 def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_out, settled_out):
     """The metric projection of every model, in place.
 
@@ -86,10 +69,17 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
     per pass the penalty set A = {shift + Jg s > 0} and the bound set W (at a bound with the
     gradient pointing outward) are read off the iterate, the Newton direction on the free
     variables solves (B + rho J_A^T J_A)_FF d_F = -grad_F (dense Cholesky), and the step
-    along the projection arc clip(s + t d) halves until Armijo holds on m. The sets settle
-    when a full step changes neither; then s is the exact minimiser (m is quadratic on that
-    piece). ``sets`` (penalty set, upper, lower) returns the final sets; m(s) - m(0) <= 0
-    goes to dm_out.
+    along d is exact (m is a convex piecewise quadratic along it). The sets settle when a
+    full step changes neither; then s is the exact minimiser (m is quadratic on that piece).
+    ``sets`` (penalty set, upper, lower) returns the final sets; m(s) - m(0) <= 0 goes to dm_out.
+
+    Per pass the iteration keeps t = shift + Jg s, B s and B + rho J_A^T J_A up to date (by the
+    step's t u, B d and the rows that entered or left A) instead of forming them again, and it
+    takes m's value along the line from its slope, curvature and the penalty's breakpoints: m
+    recomputed from s at a large rho (1e3 and more, where the multipliers' shift is large) lost
+    the pass's decrease to rounding, so the pass was refused and the iteration stopped before
+    its sets settled (``tests/test_kernels.py``; measured on 1347 recorded projections of the
+    bank's problems: settled 74 % -> 98 % (UWV), 80 % -> 94 % (ASV), 1.5-1.7x faster).
     """
     M, n = c.shape
     ng = shift.shape[1]
@@ -104,10 +94,21 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
     act = np.empty(ng, np.bool_)
     u_ = np.empty(ng)
     free = np.empty(n, np.int64)
+    Bs = np.empty(n)
+    Bd = np.empty(n)
+    inH = np.empty(ng, np.bool_)
     for k in range(M):
         r = rho[k]
         for a in range(n):
             s[a] = 0.0
+            Bs[a] = 0.0
+        for i in range(ng):
+            t[i] = shift[k, i]
+            inH[i] = False
+        # H = B (lower triangle); the penalty rows are added as they enter the set, removed as they leave
+        for a in range(n):
+            for b in range(a + 1):
+                H[a, b] = B[k, a, b]
         m_cur = 0.0
         settled = False
         it = 0
@@ -117,20 +118,13 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
             # penalty set and gradient at s
             changed = False
             for i in range(ng):
-                v = shift[k, i]
-                for a in range(n):
-                    v += Jg[k, i, a] * s[a]
-                t[i] = v
-                ai = v > 0.0
+                ai = t[i] > 0.0
                 if ai != sets[k, i]:
                     changed = True
                 act[i] = ai
                 sets[k, i] = ai
             for a in range(n):
-                v = c[k, a]
-                for b in range(n):
-                    v += B[k, a, b] * s[b]
-                gr[a] = v
+                gr[a] = c[k, a] + Bs[a]
             for i in range(ng):
                 if act[i]:
                     ri = r * t[i]
@@ -162,15 +156,14 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
             # the direction would cross is fixed there and the direction recomputed
             ok = True
             # H = B + rho J_A^T J_A (lower triangle), once per pass
-            for a in range(n):
-                for b in range(a + 1):
-                    H[a, b] = B[k, a, b]
             for q in range(ng):
-                if act[q]:
+                if act[q] != inH[q]:
+                    sg = r if act[q] else -r
+                    inH[q] = act[q]
                     for a in range(n):
                         ja = Jg[k, q, a]
                         if ja != 0.0:
-                            rja = r * ja
+                            rja = sg * ja
                             for b in range(a + 1):
                                 H[a, b] += rja * Jg[k, q, b]
             for _rep in range(n + 1):
@@ -221,6 +214,7 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
                 q = 0.0
                 for b in range(n):
                     q += B[k, a, b] * d[b]
+                Bd[a] = q
                 dBd += d[a] * q
             if not gd < 0.0:
                 break
@@ -260,11 +254,25 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
             for a in range(n):
                 v = s[a] + tt * d[a]
                 st[a] = min(max(v, lo[k, a]), hi[k, a])
-            m_new = _model_value(c[k], B[k], Jg[k], shift[k], r, st, n, ng)
+            # m along the line: phi(tt) - phi(0) = tt gd + tt^2 dBd / 2 + rho/2 sum [((t + tt u)^+)^2 - (t^+)^2]
+            # (gd holds the penalty's slope rho sum_{t > 0} t u, which pen accounts for)
+            pen = 0.0
+            slope = 0.0
+            for i in range(ng):
+                w = t[i] + tt * u_[i]
+                if w > 0.0:
+                    pen += w * w
+                if t[i] > 0.0:
+                    pen -= t[i] * t[i]
+                    slope += t[i] * u_[i]
+            m_new = m_cur + tt * (gd - r * slope) + 0.5 * tt * tt * dBd + 0.5 * r * pen
             if not m_new <= m_cur:
                 break
             for a in range(n):
                 s[a] = st[a]
+                Bs[a] += tt * Bd[a]
+            for i in range(ng):
+                t[i] += tt * u_[i]
             m_cur = m_new
             prev_full = tt == 1.0
         if m_cur > 0.0:  # rounding: never worse than s = 0
@@ -278,6 +286,157 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
         settled_out[k] = settled
 
 
+@_jit
+def qp_setup(B, grad_f, Jg, g, Jh, h, lam, mu, rho, lm, c, grad, shift):
+    """The projection's data of every model, in place (NeurodynamicModel.step): B += rho J_h^T J_h,
+    c = grad f + J_h^T (mu + rho h), grad = c + J_g^T (lam + rho g)^+ (the gradient of L_rho),
+    the Levenberg-Marquardt weight lm x the largest diagonal entry of B + rho J_A^T J_A
+    (A = {lam + rho g > 0}) added to B's diagonal, non-finite entries of B set to 0, and
+    shift = lam / rho + g."""
+    M, n = grad_f.shape
+    ng = g.shape[1]
+    nh = h.shape[1]
+    diag = np.empty(n)
+    for k in range(M):
+        r = rho[k]
+        for a in range(n):
+            c[k, a] = grad_f[k, a]
+        for q in range(nh):
+            wq = mu[k, q] + r * h[k, q]
+            for a in range(n):
+                ja = Jh[k, q, a]
+                c[k, a] += wq * ja
+                if ja != 0.0:
+                    rja = r * ja
+                    for b in range(n):
+                        B[k, a, b] += rja * Jh[k, q, b]
+        for a in range(n):
+            grad[k, a] = c[k, a]
+            diag[a] = B[k, a, a]
+        for i in range(ng):
+            shift[k, i] = lam[k, i] / r + g[k, i]
+            ai = lam[k, i] + r * g[k, i]
+            if ai > 0.0:
+                for a in range(n):
+                    ja = Jg[k, i, a]
+                    grad[k, a] += ai * ja
+                    diag[a] += r * ja * ja
+        scale = 1e-12
+        for a in range(n):
+            if diag[a] != diag[a]:  # NaN
+                scale = diag[a]
+                break
+            if diag[a] > scale:
+                scale = diag[a]
+        w = lm[k] * scale
+        for a in range(n):
+            B[k, a, a] += w
+            for b in range(n):
+                if not np.isfinite(B[k, a, b]):
+                    B[k, a, b] = 0.0
+
+
+@_jit
+def qp_multipliers(Jg, g, Jh, h, lam, mu, rho, s, lam_p, mu_p):
+    """The multipliers the projection s implies: lam^+ = (lam + rho (g + J_g s))^+, mu^+ = mu + rho (h + J_h s)."""
+    M, n = s.shape
+    ng = g.shape[1]
+    nh = h.shape[1]
+    for k in range(M):
+        r = rho[k]
+        for i in range(ng):
+            v = g[k, i]
+            for a in range(n):
+                v += Jg[k, i, a] * s[k, a]
+            lam_p[k, i] = max(lam[k, i] + r * v, 0.0)
+        for q in range(nh):
+            v = h[k, q]
+            for a in range(n):
+                v += Jh[k, q, a] * s[k, a]
+            mu_p[k, q] = mu[k, q] + r * v
+
+
+@_jit
+def kkt_parts(grad_f, Jg, Jh, g, h, X, lam, mu, nat, viol, comp):
+    """Per model: the natural residual ||x - P_Omega(x - grad_x L)||_inf of L = f + lam.g + mu.h
+    (Omega = [-1, 1]^n), the violation max(max g^+, max |h|) and the complementarity
+    max |min(lam, -g)|, into nat, viol, comp (NaN anywhere in a model's data gives NaN)."""
+    M, n = X.shape
+    ng = g.shape[1]
+    nh = h.shape[1]
+    gl = np.empty(n)
+    for k in range(M):
+        for a in range(n):
+            gl[a] = grad_f[k, a]
+        for i in range(ng):
+            li = lam[k, i]
+            if li != 0.0:
+                for a in range(n):
+                    gl[a] += li * Jg[k, i, a]
+        for q in range(nh):
+            mq = mu[k, q]
+            if mq != 0.0:
+                for a in range(n):
+                    gl[a] += mq * Jh[k, q, a]
+        bad = False
+        v = 0.0
+        for a in range(n):
+            y = X[k, a] - gl[a]
+            y = min(max(y, -1.0), 1.0)
+            e = abs(X[k, a] - y)
+            if e != e:
+                bad = True
+            elif e > v:
+                v = e
+        nat[k] = np.nan if bad else v
+        bad = False
+        v = 0.0
+        w = 0.0
+        for i in range(ng):
+            gi = g[k, i]
+            ci = abs(min(lam[k, i], -gi))
+            if gi != gi or ci != ci:
+                bad = True
+            else:
+                if gi > v:
+                    v = gi
+                if ci > w:
+                    w = ci
+        for q in range(nh):
+            e = abs(h[k, q])
+            if e != e:
+                bad = True
+            elif e > v:
+                v = e
+        viol[k] = np.nan if bad else v
+        comp[k] = np.nan if bad else w
+
+
+@_jit
+def merit(f, g, h, lam, mu, rho, out):
+    """L_rho(x, lam, mu) = f + (||(lam + rho g)^+||^2 - ||lam||^2) / (2 rho) + mu.h + rho/2 ||h||^2 per model."""
+    M = f.shape[0]
+    ng = g.shape[1]
+    nh = h.shape[1]
+    for k in range(M):
+        r = rho[k]
+        p = 0.0
+        q = 0.0
+        for i in range(ng):
+            v = lam[k, i] + r * g[k, i]
+            if v > 0.0:
+                p += v * v
+            elif v != v:
+                p += v
+            q += lam[k, i] * lam[k, i]
+        e = 0.0
+        e2 = 0.0
+        for j in range(nh):
+            e += mu[k, j] * h[k, j]
+            e2 += h[k, j] * h[k, j]
+        out[k] = f[k] + (p - q) / (2.0 * r) + e + 0.5 * r * e2
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernel before any clock starts."""
     M, n, ng = 1, 2, 1
@@ -285,3 +444,11 @@ def warm_up() -> None:
     box_qp(B, np.ones((M, n)), np.ones((M, ng, n)), np.zeros((M, ng)), np.ones(M), -np.ones((M, n)),
            np.ones((M, n)), np.zeros((M, ng + 2 * n), np.bool_), 5, np.zeros((M, n)), np.zeros(M),
            np.zeros(M, np.int64), np.zeros(M, np.bool_))
+    z = np.zeros((M, n))
+    qp_setup(B, z, np.ones((M, ng, n)), np.zeros((M, ng)), np.ones((M, 1, n)), np.zeros((M, 1)), np.zeros((M, ng)),
+             np.zeros((M, 1)), np.ones(M), np.ones(M), z.copy(), z.copy(), np.zeros((M, ng)))
+    kkt_parts(z, np.ones((M, ng, n)), np.ones((M, 1, n)), np.zeros((M, ng)), np.zeros((M, 1)), z, np.zeros((M, ng)),
+              np.zeros((M, 1)), np.zeros(M), np.zeros(M), np.zeros(M))
+    merit(np.zeros(M), np.zeros((M, ng)), np.zeros((M, 1)), np.zeros((M, ng)), np.zeros((M, 1)), np.ones(M), np.zeros(M))
+    qp_multipliers(np.ones((M, ng, n)), np.zeros((M, ng)), np.ones((M, 1, n)), np.zeros((M, 1)), np.zeros((M, ng)),
+                   np.zeros((M, 1)), np.ones(M), z, np.zeros((M, ng)), np.zeros((M, 1)))

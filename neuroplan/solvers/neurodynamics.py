@@ -74,8 +74,9 @@ and it is a KKT point of (2) itself to tol. With margin 0 the equilibria are exa
 KKT points of (2) (the tests check both).
 
 All M models of a population advance together: one CasADi ``map`` call evaluates every
-model's derivatives, one compiled kernel solves every model's projection, a handful of
-batched numpy operations do the rest.
+model's derivatives, compiled kernels (:mod:`neuroplan.solvers.kernels`) set up and solve
+every model's projection and evaluate its KKT parts and merit, and a handful of batched numpy
+operations do the rest. Only the active models' derivatives are carried from step to step.
 """
 
 from __future__ import annotations
@@ -110,17 +111,12 @@ def kkt_parts(d: dict, X: np.ndarray, lam: np.ndarray, mu: np.ndarray):
     natural residual ||x - P_Omega(x - grad_x L)||_inf with L = f + lam.g + mu.h (it covers
     the box multipliers), violation max(max g^+, max |h|), complementarity max |min(lam, -g)|
     (which also measures lam < 0)."""
-    gl = d["grad_f"].copy()
-    if lam.shape[1]:
-        gl += np.einsum("mgn,mg->mn", d["J_g"], lam)
-    if mu.shape[1]:
-        gl += np.einsum("mhn,mh->mn", d["J_h"], mu)
-    nat = np.abs(X - np.clip(X - gl, -1.0, 1.0)).max(axis=1)
-    g, h = d["g"], d["h"]
-    viol = np.maximum(g, 0.0).max(axis=1) if g.shape[1] else np.zeros(X.shape[0])
-    if h.shape[1]:
-        viol = np.maximum(viol, np.abs(h).max(axis=1))
-    comp = np.abs(np.minimum(lam, -g)).max(axis=1) if g.shape[1] else np.zeros(X.shape[0])
+    M = X.shape[0]
+    nat, viol, comp = np.empty(M), np.empty(M), np.empty(M)
+    c = np.ascontiguousarray
+    kernels.kkt_parts(c(d["grad_f"], dtype=float), c(d["J_g"], dtype=float), c(d["J_h"], dtype=float),
+                      c(d["g"], dtype=float), c(d["h"], dtype=float), c(X, dtype=float), c(lam, dtype=float),
+                      c(mu, dtype=float), nat, viol, comp)
     return nat, viol, comp
 
 
@@ -195,9 +191,11 @@ class NeurodynamicModel:
 
     def merit(self, f, g, h, lam, mu, rho):
         """L_rho(x, lam, mu) for a batch (axis 0), rho per model."""
-        r = rho[:, None]
-        pg = np.maximum(lam + r * g, 0.0)
-        return f + ((pg**2).sum(-1) - (lam**2).sum(-1)) / (2 * rho) + (mu * h).sum(-1) + 0.5 * rho * (h**2).sum(-1)
+        out = np.empty(np.shape(f)[0])
+        c = np.ascontiguousarray
+        kernels.merit(c(f, dtype=float), c(g, dtype=float), c(h, dtype=float), c(lam, dtype=float), c(mu, dtype=float),
+                      c(rho, dtype=float), out)
+        return out
 
     def metric_matrix(self, X, d, lam, mu, pvec):
         """The objective's part of the metric (M, n, n), before rho J_h^T J_h and nu' I."""
@@ -219,30 +217,22 @@ class NeurodynamicModel:
         ``sets`` (M, n_g + 2n) bool: the active sets to start from, updated in place."""
         P = self.problem
         M, n = X.shape
-        r = rho[:, None]
-        B = self.metric_matrix(X, d, lam, mu, pvec)
-        c = d["grad_f"].copy()
-        a = np.maximum(lam + r * d["g"], 0.0)
-        if P.n_h:
-            Jh = d["J_h"]
-            B += r[:, :, None] * (Jh.transpose(0, 2, 1) @ Jh)
-            c += ((mu + r * d["h"])[:, None, :] @ Jh)[:, 0]
-        grad = c + (a[:, None, :] @ d["J_g"])[:, 0] if P.n_g else c.copy()
-        # Levenberg-Marquardt weight relative to the largest diagonal entry of the full metric
+        B = np.ascontiguousarray(self.metric_matrix(X, d, lam, mu, pvec))
+        c, grad, shift = np.empty((M, n)), np.empty((M, n)), np.empty((M, P.n_g))
         Jg = np.ascontiguousarray(d["J_g"])
-        diag = np.einsum("mii->mi", B) + r * np.einsum("mgn,mgn,mg->mn", Jg, Jg, a > 0)
-        scale = np.maximum(diag.max(axis=1), 1e-12)
-        B[:, np.arange(n), np.arange(n)] += ((nu + self.reg) * scale)[:, None]
-        B[~np.isfinite(B)] = 0.0
-        shift = lam / r + d["g"]
+        Jh = np.ascontiguousarray(d["J_h"])
+        g, h = np.ascontiguousarray(d["g"]), np.ascontiguousarray(d["h"])
+        lam, mu, rho = np.ascontiguousarray(lam), np.ascontiguousarray(mu), np.ascontiguousarray(rho)
+        # B += rho J_h^T J_h, c, the gradient of L_rho, the Levenberg-Marquardt weight relative to the
+        # largest diagonal entry of the full metric, shift = lam / rho + g (compiled, one call)
+        kernels.qp_setup(B, np.ascontiguousarray(d["grad_f"]), Jg, g, Jh, h, lam, mu, rho, nu + self.reg, c, grad, shift)
         s = np.zeros((M, n))
         dm = np.zeros(M)
         iters = np.zeros(M, np.int64)
         settled = np.zeros(M, bool)
-        kernels.box_qp(np.ascontiguousarray(B), np.ascontiguousarray(c), Jg, np.ascontiguousarray(shift),
-                       np.ascontiguousarray(rho), -1.0 - X, 1.0 - X, sets, self.qp_iters, s, dm, iters, settled)
-        lam_p = np.maximum(lam + r * (d["g"] + (Jg @ s[..., None])[..., 0]), 0.0) if P.n_g else lam.copy()
-        mu_p = mu + r * (d["h"] + (d["J_h"] @ s[..., None])[..., 0]) if P.n_h else mu.copy()
+        kernels.box_qp(B, c, Jg, shift, rho, -1.0 - X, 1.0 - X, sets, self.qp_iters, s, dm, iters, settled)
+        lam_p, mu_p = np.empty_like(lam), np.empty_like(mu)
+        kernels.qp_multipliers(Jg, g, Jh, h, lam, mu, rho, s, lam_p, mu_p)
         return s, lam_p, mu_p, dm, grad
 
     # ------------------------------------------------------------------ run
@@ -267,7 +257,11 @@ class NeurodynamicModel:
         trace = {"t": [], "x": [], "lam": [], "mu": [], "xdot": [], "residual": []} if record else None
         xdot = np.full(M, np.inf)
         d = self._derivs(X, pvec)
-        d = {k: np.array(v) for k, v in d.items()}  # own, contiguous copies (rows are replaced)
+        # the derivatives of the active models only (rows of ``ida``; the Jacobians are not copied
+        # back and forth between a population-wide array and the active rows every step), and
+        # population-wide copies of what the end of the run and the divergence check need
+        da, ida = d, np.arange(M)
+        dfull = {k: np.array(d[k]) for k in ("f", "grad_f", "g", "h")}
         evals = M
         steps = 0
         nu = np.full(M, self.lm0)
@@ -284,7 +278,10 @@ class NeurodynamicModel:
             idx = np.flatnonzero(active)
             if not idx.size:
                 break
-            dsub = d if idx.size == M else {k: v[idx] for k, v in d.items()}
+            if idx.size != ida.size:  # models stopped since the last step (idx is a subset of ida)
+                sel = np.isin(ida, idx, assume_unique=True)
+                da, ida = {k: v[sel] for k, v in da.items()}, idx
+            dsub = da
             nat, viol, comp = kkt_parts(dsub, X[idx], lam[idx], mu[idx])
             # residual of problem (2) with g <= -margin: the violation must be within the margin
             # (so that g <= 0 holds exactly) and the complementarity within tol - margin
@@ -390,23 +387,33 @@ class NeurodynamicModel:
                     mv = np.maximum(mv, np.abs(mu[idx] - mi).max(axis=1))
                 last_move[idx] = mv
             t_neuro[idx] += dt * self.eps
-            # derivatives at the new states: the full-step trial's where it was taken
-            for key in d:
-                d[key][idx[full]] = dn[key][full]
-            other = idx[~full & moved]
-            if other.size:
-                dd = self._derivs(X[other], pvec)
-                evals += other.size
-                for key in d:
-                    d[key][other] = dd[key]
-            bad = ~(np.isfinite(d["f"]) & np.isfinite(d["grad_f"]).all(1) & np.isfinite(d["g"]).all(1)
-                    & np.isfinite(d["h"]).all(1) & np.isfinite(X).all(1) & np.isfinite(lam).all(1))
+            # derivatives at the new states: the full-step trial's where it was taken, new ones
+            # where a shorter step was, the old ones where none was
+            if full.all():
+                da = dn
+            else:
+                da = {}
+                for key, v in dn.items():
+                    w = np.array(dsub[key])
+                    w[full] = v[full]
+                    da[key] = w
+                other = ~full & moved
+                if other.any():
+                    dd = self._derivs(X[idx[other]], pvec)
+                    evals += int(other.sum())
+                    for key in da:
+                        da[key][other] = dd[key]
+            ida = idx
+            for key in dfull:
+                dfull[key][idx] = da[key]
+            bad = ~(np.isfinite(dfull["f"]) & np.isfinite(dfull["grad_f"]).all(1) & np.isfinite(dfull["g"]).all(1)
+                    & np.isfinite(dfull["h"]).all(1) & np.isfinite(X).all(1) & np.isfinite(lam).all(1))
             if bad.any():
                 diverged |= bad
                 active &= ~bad
         converged = (res <= self.tol) & (xdot * self.eps <= self.tol) & ~diverged
-        f = np.where(diverged, np.inf, d["f"])
-        viol = np.where(diverged, np.inf, P.violation(d["g"] - self.margin, d["h"]))  # of problem (2) itself
+        f = np.where(diverged, np.inf, dfull["f"])
+        viol = np.where(diverged, np.inf, P.violation(dfull["g"] - self.margin, dfull["h"]))  # of problem (2) itself
         if record:
             trace = {k: np.array(v) for k, v in trace.items()}
         return NeuroResult(X, lam, mu, f.copy(), viol, res, steps, evals, t_neuro, converged, trace)

@@ -1,0 +1,118 @@
+"""The compiled per-step kernels of the neurodynamic model (neuroplan/solvers/kernels.py)
+against their definitions, written out in numpy."""
+
+import numpy as np
+import pytest
+
+from neuroplan.solvers import kernels
+
+
+def _qp_data(rng, M=6, n=12, ng=9, rho=10.0):
+    A = rng.standard_normal((M, n, n))
+    B = A @ A.transpose(0, 2, 1) / n + 0.1 * np.eye(n)
+    c = rng.standard_normal((M, n))
+    Jg = rng.standard_normal((M, ng, n))
+    shift = rng.standard_normal((M, ng))
+    X = rng.uniform(-1, 1, (M, n))
+    return B, c, Jg, shift, np.full(M, rho), -1.0 - X, 1.0 - X
+
+
+def _m(B, c, Jg, shift, rho, s):
+    """m(s) - m(0) of box_qp's piecewise quadratic, one model."""
+    pen = np.maximum(shift + Jg @ s, 0.0)
+    return c @ s + 0.5 * s @ B @ s + 0.5 * rho * (pen @ pen - np.maximum(shift, 0.0) @ np.maximum(shift, 0.0))
+
+
+def _grad_m(B, c, Jg, shift, rho, s):
+    return c + B @ s + rho * Jg.T @ np.maximum(shift + Jg @ s, 0.0)
+
+
+def _box_qp(B, c, Jg, shift, rho, lo, hi, max_iter=50):
+    M, n = c.shape
+    sets = np.zeros((M, Jg.shape[1] + 2 * n), bool)
+    s, dm = np.zeros((M, n)), np.zeros(M)
+    iters, settled = np.zeros(M, np.int64), np.zeros(M, bool)
+    kernels.box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s, dm, iters, settled)
+    return s, dm, settled
+
+
+@pytest.mark.parametrize("rho", [1.0, 1e3, 1e6])
+def test_box_qp_returns_the_minimiser_and_its_value(rho):
+    """s is the minimiser over the box (its projected gradient vanishes: m is strictly convex, so
+    that is the unique minimiser), and dm is m(s) - m(0), also where rho is large (the value
+    along the line is updated, not recomputed: recomputing m(s) at rho = 1e6 lost its
+    decrease to rounding and stopped the iteration before its sets settled)."""
+    rng = np.random.default_rng(7)
+    B, c, Jg, shift, rv, lo, hi = _qp_data(rng, rho=rho)
+    s, dm, settled = _box_qp(B, c, Jg, shift, rv, lo, hi)
+    assert settled.all()
+    for k in range(c.shape[0]):
+        assert np.all(s[k] >= lo[k]) and np.all(s[k] <= hi[k])
+        gm = _grad_m(B[k], c[k], Jg[k], shift[k], rho, s[k])
+        pg = np.abs(s[k] - np.clip(s[k] - gm, lo[k], hi[k])).max()
+        assert pg <= 1e-9 * (1.0 + np.abs(gm).max())
+        m_ref = _m(B[k], c[k], Jg[k], shift[k], rho, s[k])
+        assert dm[k] == pytest.approx(m_ref, rel=1e-7, abs=1e-9 * (1 + abs(m_ref)))
+        assert dm[k] <= 0.0
+
+
+def test_qp_setup_and_multipliers_match_their_formulas():
+    rng = np.random.default_rng(3)
+    M, n, ng, nh = 5, 10, 7, 2
+    B0 = rng.standard_normal((M, n, n))
+    B0 = B0 @ B0.transpose(0, 2, 1)
+    grad_f = rng.standard_normal((M, n))
+    Jg, Jh = rng.standard_normal((M, ng, n)), rng.standard_normal((M, nh, n))
+    g, h = rng.standard_normal((M, ng)), rng.standard_normal((M, nh))
+    lam, mu = np.abs(rng.standard_normal((M, ng))) * (rng.random((M, ng)) < 0.5), rng.standard_normal((M, nh))
+    rho, lm = rng.uniform(1, 100, M), rng.uniform(1e-6, 1e-2, M)
+    B = B0.copy()
+    c, grad, shift = np.empty((M, n)), np.empty((M, n)), np.empty((M, ng))
+    kernels.qp_setup(B, grad_f, Jg, g, Jh, h, lam, mu, rho, lm, c, grad, shift)
+    r = rho[:, None]
+    B_ref = B0 + r[:, :, None] * (Jh.transpose(0, 2, 1) @ Jh)
+    c_ref = grad_f + ((mu + r * h)[:, None, :] @ Jh)[:, 0]
+    a = np.maximum(lam + r * g, 0.0)
+    grad_ref = c_ref + (a[:, None, :] @ Jg)[:, 0]
+    diag = np.einsum("mii->mi", B_ref) + r * np.einsum("mgn,mgn,mg->mn", Jg, Jg, a > 0)
+    B_ref[:, np.arange(n), np.arange(n)] += (lm * diag.max(axis=1))[:, None]
+    np.testing.assert_allclose(B, B_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(c, c_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(grad, grad_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(shift, lam / r + g, rtol=1e-14)
+    s = rng.uniform(-0.1, 0.1, (M, n))
+    lam_p, mu_p = np.empty((M, ng)), np.empty((M, nh))
+    kernels.qp_multipliers(Jg, g, Jh, h, lam, mu, rho, s, lam_p, mu_p)
+    np.testing.assert_allclose(lam_p, np.maximum(lam + r * (g + (Jg @ s[..., None])[..., 0]), 0.0), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(mu_p, mu + r * (h + (Jh @ s[..., None])[..., 0]), rtol=1e-12, atol=1e-12)
+    # a non-finite entry of the metric is set to 0 (the model then fails its step, not the population)
+    B = B0.copy()
+    B[1, 2, 3] = np.inf
+    kernels.qp_setup(B, grad_f, Jg, g, Jh, h, lam, mu, rho, lm, c, grad, shift)
+    assert np.isfinite(B[0]).all() and B[1, 2, 3] == 0.0
+
+
+def test_kkt_parts_and_merit_match_their_formulas():
+    rng = np.random.default_rng(5)
+    M, n, ng, nh = 6, 8, 5, 1
+    grad_f, X = rng.standard_normal((M, n)), rng.uniform(-1, 1, (M, n))
+    Jg, Jh = rng.standard_normal((M, ng, n)), rng.standard_normal((M, nh, n))
+    g, h = rng.standard_normal((M, ng)), rng.standard_normal((M, nh))
+    lam, mu = np.abs(rng.standard_normal((M, ng))), rng.standard_normal((M, nh))
+    f, rho = rng.standard_normal(M), rng.uniform(1, 10, M)
+    g[2, 1] = np.nan
+    nat, viol, comp = np.empty(M), np.empty(M), np.empty(M)
+    kernels.kkt_parts(grad_f, Jg, Jh, g, h, X, lam, mu, nat, viol, comp)
+    gl = grad_f + np.einsum("mgn,mg->mn", Jg, lam) + np.einsum("mhn,mh->mn", Jh, mu)
+    np.testing.assert_allclose(nat, np.abs(X - np.clip(X - gl, -1, 1)).max(axis=1), rtol=1e-12)
+    v_ref = np.maximum(np.maximum(g, 0.0).max(axis=1), np.abs(h).max(axis=1))
+    np.testing.assert_allclose(viol, v_ref, rtol=1e-14)  # NaN where g has one (model 2)
+    assert np.isnan(viol[2]) and np.isnan(comp[2])
+    np.testing.assert_allclose(comp, np.abs(np.minimum(lam, -g)).max(axis=1), rtol=1e-14)
+    out = np.empty(M)
+    kernels.merit(f, g, h, lam, mu, rho, out)
+    r = rho[:, None]
+    pg = np.maximum(lam + r * g, 0.0)
+    ref = f + ((pg**2).sum(-1) - (lam**2).sum(-1)) / (2 * rho) + (mu * h).sum(-1) + 0.5 * rho * (h**2).sum(-1)
+    np.testing.assert_allclose(out, ref, rtol=1e-12)
+    assert np.isnan(out[2])
