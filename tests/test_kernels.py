@@ -40,8 +40,8 @@ def _box_qp(B, c, Jg, shift, rho, lo, hi, max_iter=50):
 def test_box_qp_returns_the_minimiser_and_its_value(rho):
     """s is the minimiser over the box (its projected gradient vanishes: m is strictly convex, so
     that is the unique minimiser), and dm is m(s) - m(0), also where rho is large (the value
-    along the line is updated, not recomputed: recomputing m(s) at rho = 1e6 lost its
-    decrease to rounding and stopped the iteration before its sets settled)."""
+    along the line is updated, not recomputed: the kernel that recomputed m(s) lost the pass's
+    decrease to rounding at rho = 1e3 on these data and stopped before its sets settled)."""
     rng = np.random.default_rng(7)
     B, c, Jg, shift, rv, lo, hi = _qp_data(rng, rho=rho)
     s, dm, settled = _box_qp(B, c, Jg, shift, rv, lo, hi)
@@ -116,3 +116,53 @@ def test_kkt_parts_and_merit_match_their_formulas():
     ref = f + ((pg**2).sum(-1) - (lam**2).sum(-1)) / (2 * rho) + (mu * h).sum(-1) + 0.5 * rho * (h**2).sum(-1)
     np.testing.assert_allclose(out, ref, rtol=1e-12)
     assert np.isnan(out[2])
+
+
+def test_kernels_without_rows_and_with_non_finite_entries():
+    """n_g = 0 or n_h = 0; the LM weight's floor; NaN and inf spread as in the numpy code they replace."""
+    rng = np.random.default_rng(11)
+    M, n = 3, 6
+    for ng, nh in ((0, 0), (0, 1), (4, 0)):
+        B = np.zeros((M, n, n))
+        Jg, Jh = np.zeros((M, ng, n)), np.zeros((M, nh, n))
+        g, h = np.zeros((M, ng)), np.zeros((M, nh))
+        lam, mu = np.zeros((M, ng)), np.zeros((M, nh))
+        grad_f, rho, lm = rng.standard_normal((M, n)), np.ones(M), np.full(M, 2.0)
+        c, grad, shift = np.empty((M, n)), np.empty((M, n)), np.empty((M, ng))
+        kernels.qp_setup(B, grad_f, Jg, g, Jh, h, lam, mu, rho, lm, c, grad, shift)
+        np.testing.assert_array_equal(c, grad_f)
+        np.testing.assert_array_equal(grad, grad_f)
+        # B = 0 and no penalty rows: the largest diagonal entry is floored at 1e-12
+        np.testing.assert_array_equal(B, np.broadcast_to(2e-12 * np.eye(n), (M, n, n)))
+        nat, viol, comp = np.empty(M), np.empty(M), np.empty(M)
+        X = rng.uniform(-1, 1, (M, n))
+        kernels.kkt_parts(grad_f, Jg, Jh, g, h, X, lam, mu, nat, viol, comp)
+        np.testing.assert_allclose(nat, np.abs(X - np.clip(X - grad_f, -1, 1)).max(axis=1), rtol=1e-14)
+        np.testing.assert_array_equal(viol, 0.0)
+        np.testing.assert_array_equal(comp, 0.0)
+    ng, nh = 3, 1
+    Jg, Jh = rng.standard_normal((M, ng, n)), rng.standard_normal((M, nh, n))
+    g, h = rng.standard_normal((M, ng)), rng.standard_normal((M, nh))
+    lam, mu = np.zeros((M, ng)), rng.standard_normal((M, nh))
+    grad_f, X = rng.standard_normal((M, n)), rng.uniform(-1, 1, (M, n))
+    # a NaN in J_g on a row whose multiplier is 0 makes the natural residual NaN (model 0 only)
+    Jg[0, 1, 2] = np.nan
+    nat, viol, comp = np.empty(M), np.empty(M), np.empty(M)
+    kernels.kkt_parts(grad_f, Jg, Jh, g, h, X, lam, mu, nat, viol, comp)
+    assert np.isnan(nat[0]) and np.isfinite(nat[1:]).all()
+    # lam + rho g NaN: the gradient of L_rho is NaN (numpy's maximum), model 1 only
+    B = np.tile(np.eye(n), (M, 1, 1))
+    g2 = g.copy()
+    g2[1, 0] = np.nan
+    Jg[0, 1, 2] = 0.0
+    c, grad, shift = np.empty((M, n)), np.empty((M, n)), np.empty((M, ng))
+    kernels.qp_setup(B, grad_f, Jg, g2, Jh, h, lam, mu, np.ones(M), np.full(M, 1e-3), c, grad, shift)
+    assert np.isnan(grad[1]).all() and np.isfinite(grad[[0, 2]]).all()
+    # an inf in J_h: the entries of B it reaches become non-finite and are set to 0 on both sides of the diagonal
+    B = np.tile(np.eye(n), (M, 1, 1))
+    Jh2 = Jh.copy()
+    Jh2[2, 0, 4] = np.inf
+    kernels.qp_setup(B, grad_f, Jg, g, Jh2, h, lam, mu, np.ones(M), np.full(M, 1e-3), c, grad, shift)
+    assert np.isfinite(B).all()
+    np.testing.assert_array_equal(B[2], B[2].T)
+    assert B[2, 4, 0] == 0.0 and B[2, 0, 4] == 0.0

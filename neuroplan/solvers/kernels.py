@@ -303,13 +303,12 @@ def qp_setup(B, grad_f, Jg, g, Jh, h, lam, mu, rho, lm, c, grad, shift):
             c[k, a] = grad_f[k, a]
         for q in range(nh):
             wq = mu[k, q] + r * h[k, q]
-            for a in range(n):
+            for a in range(n):  # no skip of zero entries: an inf or NaN elsewhere in the row spreads as in numpy
                 ja = Jh[k, q, a]
                 c[k, a] += wq * ja
-                if ja != 0.0:
-                    rja = r * ja
-                    for b in range(n):
-                        B[k, a, b] += rja * Jh[k, q, b]
+                rja = r * ja
+                for b in range(n):
+                    B[k, a, b] += rja * Jh[k, q, b]
         for a in range(n):
             grad[k, a] = c[k, a]
             diag[a] = B[k, a, a]
@@ -321,6 +320,9 @@ def qp_setup(B, grad_f, Jg, g, Jh, h, lam, mu, rho, lm, c, grad, shift):
                     ja = Jg[k, i, a]
                     grad[k, a] += ai * ja
                     diag[a] += r * ja * ja
+            elif ai != ai:  # NaN: (lam + rho g)^+ is NaN, and so is the gradient (numpy's maximum)
+                for a in range(n):
+                    grad[k, a] += ai * Jg[k, i, a]
         scale = 1e-12
         for a in range(n):
             if diag[a] != diag[a]:  # NaN
@@ -368,16 +370,14 @@ def kkt_parts(grad_f, Jg, Jh, g, h, X, lam, mu, nat, viol, comp):
     for k in range(M):
         for a in range(n):
             gl[a] = grad_f[k, a]
-        for i in range(ng):
+        for i in range(ng):  # every row, zero multipliers too: a NaN in J_g gives NaN, as in numpy
             li = lam[k, i]
-            if li != 0.0:
-                for a in range(n):
-                    gl[a] += li * Jg[k, i, a]
+            for a in range(n):
+                gl[a] += li * Jg[k, i, a]
         for q in range(nh):
             mq = mu[k, q]
-            if mq != 0.0:
-                for a in range(n):
-                    gl[a] += mq * Jh[k, q, a]
+            for a in range(n):
+                gl[a] += mq * Jh[k, q, a]
         bad = False
         v = 0.0
         for a in range(n):
