@@ -166,3 +166,25 @@ def test_kernels_without_rows_and_with_non_finite_entries():
     assert np.isfinite(B).all()
     np.testing.assert_array_equal(B[2], B[2].T)
     assert B[2, 4, 0] == 0.0 and B[2, 0, 4] == 0.0
+
+
+def test_box_qp_settles_only_at_the_minimiser_near_the_bounds():
+    """Inputs within 5e-4 of a bound put them in the epsilon-active bound set, which the pass moves
+    onto the bound; the free variables' step must account for that move, or the next pass sees no
+    set change and reports 'settled' off the minimiser (before the fix: 20-36 of 200 models per
+    seed settled with a projected gradient up to 8e-3 of the gradient)."""
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        M, n, ng, rho = 200, 10, 6, 10.0
+        A = rng.standard_normal((M, n, n))
+        B = A @ A.transpose(0, 2, 1) / n + 0.05 * np.eye(n)
+        c, Jg, shift = 3 * rng.standard_normal((M, n)), rng.standard_normal((M, ng, n)), rng.standard_normal((M, ng))
+        X = rng.uniform(-1, 1, (M, n))
+        near = rng.random((M, n)) < 0.3
+        X[near] = np.sign(X[near]) * (1 - rng.uniform(0, 5e-4, near.sum()))
+        lo, hi = -1.0 - X, 1.0 - X
+        s, dm, settled = _box_qp(B, c, Jg, shift, np.full(M, rho), lo, hi)
+        assert settled.mean() > 0.9
+        for k in np.flatnonzero(settled):
+            gm = _grad_m(B[k], c[k], Jg[k], shift[k], rho, s[k])
+            assert np.abs(s[k] - np.clip(s[k] - gm, lo[k], hi[k])).max() <= 1e-9 * (1.0 + np.abs(gm).max())

@@ -68,7 +68,8 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
     by a projected Newton method (Bertsekas, SIAM J. Control Optim. 20(2), 1982) from s = 0:
     per pass the penalty set A = {shift + Jg s > 0} and the bound set W (at a bound with the
     gradient pointing outward) are read off the iterate, the Newton direction on the free
-    variables solves (B + rho J_A^T J_A)_FF d_F = -grad_F (dense Cholesky), and the step
+    variables solves (B + rho J_A^T J_A)_FF d_F = -grad_F - (B + rho J_A^T J_A)_FW d_W (dense
+    Cholesky; d_W moves the bound set onto its bounds), and the step
     along d is exact (m is a convex piecewise quadratic along it). The sets settle when a
     full step changes neither; then s is the exact minimiser (m is quadratic on that piece).
     ``sets`` (penalty set, upper, lower) returns the final sets; m(s) - m(0) <= 0 goes to dm_out.
@@ -167,20 +168,30 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
                             for b in range(a + 1):
                                 H[a, b] += rja * Jg[k, q, b]
             for _rep in range(n + 1):
-                for i in range(nF):
-                    a = free[i]
-                    rhs[i] = -gr[a]
-                    for j in range(i + 1):
-                        Df[i, j] = H[a, free[j]]
-                if not _chol_solve(Df, rhs, nF):
-                    ok = False
-                    break
+                # the bound set moves onto its bounds (d_W), and the free variables' Newton step
+                # accounts for that move: H_FF d_F = -grad_F - H_FW d_W (without the coupling
+                # term, a full step that moved an epsilon-active variable onto its bound left the
+                # free ones off the face's minimiser, and the next pass, seeing no set change,
+                # took it as settled)
                 for a in range(n):
                     d[a] = 0.0
                     if sets[k, ng + a]:
                         d[a] = hi[k, a] - s[a]
                     elif sets[k, ng + n + a]:
                         d[a] = lo[k, a] - s[a]
+                for i in range(nF):
+                    a = free[i]
+                    v = -gr[a]
+                    for b in range(n):
+                        db = d[b]
+                        if db != 0.0:
+                            v -= (H[a, b] if b <= a else H[b, a]) * db
+                    rhs[i] = v
+                    for j in range(i + 1):
+                        Df[i, j] = H[a, free[j]]
+                if not _chol_solve(Df, rhs, nF):
+                    ok = False
+                    break
                 for i in range(nF):
                     d[free[i]] = rhs[i]
                 nF2 = 0
