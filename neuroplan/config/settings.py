@@ -77,6 +77,8 @@ class NeuroSettings:
     dual_rate: float
     max_steps: int
     qp_iters: int
+    projection: str
+    stages_from_K: int
     max_halvings: int
     nu_up: float
     lm_initial: float
@@ -216,12 +218,13 @@ def load_defaults() -> dict:
 _POSITIVE = {
     "geometry.grid_cell", "geometry.beta", "geometry.waypoint_radius_max", "geometry.waypoint_radius_factor",
     "geometry.max_grid_cells", "problem.obstacle_scale", "problem.eps_h", "neuro.rho", "neuro.eps", "neuro.alpha",
-    "neuro.max_steps", "neuro.tol", "neuro.dual_rate", "neuro.qp_iters", "cno.particles", "cno.max_iterations", "cno.stall_iterations",
+    "neuro.max_steps", "neuro.tol", "neuro.dual_rate", "neuro.qp_iters", "neuro.stages_from_K", "cno.particles", "cno.max_iterations", "cno.stall_iterations",
     "cno.feas_tol", "cno.polish_rho_max", "cno.wavelet_g", "cno.wavelet_zeta", "cno.budget_s", "procedure.success_pos",
     "procedure.success_psi", "procedure.rest_frac", "procedure.dense_samples", "problem.between_samples", "dsp.n", "dsp.accel_factor",
     "ipopt.max_iter", "ipopt.tol", "ipopt.budget_s",
 }
 _CHOICES = {"neuro.metric": ("newton", "gauss_newton", "identity"),
+            "neuro.projection": ("auto", "dense", "stages"),
             "cno.polish_metric": ("newton", "gauss_newton", "identity"),
             "problem.between_bounds": ("none", "unactuated", "all"),
             "problem.derivatives": ("stages", "single")}

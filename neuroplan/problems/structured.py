@@ -320,7 +320,11 @@ class StageDerivatives:
         _project(S, rows, self._row_stage, self._row_dest, self._row_block, w_r, Jr, Jg, Jh, gfr)
         f = (np.einsum("ij,ij->i", r, r) + e["f_rest"]) / fs
         grad = (2.0 * (r[:, None, :] @ Jr)[:, 0] / w_r + gfr[:, 0]) / fs
-        return {"f": f, "grad_f": grad, "J_r": Jr, "g": g, "J_g": Jg, "h": e["hL"], "J_h": Jh}
+        # the stage form of the same Jacobians (the neurodynamic model's projection in stage form,
+        # neuroplan.solvers.stageqp): A_k, B_k, every row in its stage's variables, J_r's scale
+        AB = np.ascontiguousarray(e["AB"]) if K > 1 else np.zeros((M, 0, nx, nx + m))
+        return {"f": f, "grad_f": grad, "J_r": Jr, "g": g, "J_g": Jg, "h": e["hL"], "J_h": Jh,
+                "AB": AB, "Jy": rows, "w_r": np.full(M, w_r)}
 
     def hessian(self, X: np.ndarray, pvec: np.ndarray, W: np.ndarray, Vh: np.ndarray) -> np.ndarray:
         """As :meth:`HorizonProblem.hessian`: the Hessian of f + w.g + v.h, (M, n, n)."""

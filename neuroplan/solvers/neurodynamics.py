@@ -87,7 +87,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..problems import HorizonProblem
-from . import kernels
+from . import kernels, stageqp
 
 
 @dataclass
@@ -168,6 +168,12 @@ class NeurodynamicModel:
         self.nu_up = float(cfg["nu_up"])
         self.lm0 = float(cfg["lm_initial"])
         self.qp_iters = max(1, int(cfg["qp_iters"]))
+        # the Gauss-Newton projection in stage form (a Riccati recursion per pass, O(K); see
+        # neuroplan.solvers.stageqp) or dense (a Cholesky factor per pass, O(K^3), faster for short
+        # horizons): neuro.projection auto | dense | stages, auto = stages from K = neuro.stages_from_K
+        self.projection = str(cfg.get("projection", "auto"))
+        self.stages_from_K = int(cfg.get("stages_from_K", 30))
+        self._stage_maps = None
         # upper limit of rho while a run settles (CNO's polish: run(settle=True)); cno.polish_rho_max
         self.settle_rho_max = max(float(cfg.get("settle_rho_max", self.rho_max)), self.rho_max)
         # the models solve (2) with g <= -margin and stop with a violation of that problem
@@ -181,6 +187,8 @@ class NeurodynamicModel:
         else:
             self._viol_scale = self._comp_scale = 1.0
         kernels.warm_up()
+        if self.projection == "stages" or (self.projection == "auto" and problem.K >= self.stages_from_K):
+            stageqp.warm_up()
 
     # ------------------------------------------------------------------ pieces
     def _derivs(self, X, pvec):
@@ -211,10 +219,48 @@ class NeurodynamicModel:
         Jr = d["J_r"]
         return 2.0 * (Jr.transpose(0, 2, 1) @ Jr)
 
+    def _stage_projection(self, d) -> bool:
+        """Whether this step's projection runs in stage form (``neuro.projection``): the
+        Gauss-Newton metric, derivatives that carry the stage form, and finite data (the dense
+        kernel's rules for inf and NaN stay the reference)."""
+        if self.metric != "gauss_newton" or "Jy" not in d or self.projection == "dense":
+            return False
+        if self.projection == "auto" and self.problem.K < self.stages_from_K:
+            return False
+        return bool(np.isfinite(d["Jy"]).all() and np.isfinite(d["AB"]).all() and np.isfinite(d["J_r"]).all()
+                    and np.isfinite(d["J_g"]).all() and np.isfinite(d["J_h"]).all() and np.isfinite(d["grad_f"]).all())
+
+    def _step_stages(self, X, d, lam, mu, nu, rho, sets):
+        """:meth:`step` with the projection in stage form (neuroplan.solvers.stageqp)."""
+        P = self.problem
+        M, n = X.shape
+        if self._stage_maps is None:
+            SD = P.stagewise_derivatives()
+            self._stage_maps = stageqp.stage_rows(SD._row_stage, SD._row_block, P.K) + (SD._row_block, SD._row_dest)
+        order, ptr, gorder, gptr, block, dest = self._stage_maps
+        c_ = np.ascontiguousarray
+        Jg, Jh = c_(d["J_g"]), c_(d["J_h"])
+        g, h = c_(d["g"]), c_(d["h"])
+        lam, mu, rho = c_(lam), c_(mu), c_(rho)
+        c, grad, shift, lmw = np.empty((M, n)), np.empty((M, n)), np.empty((M, P.n_g)), np.empty(M)
+        stageqp.qp_setup_stages(c_(d["grad_f"]), c_(d["J_r"]), Jg, g, Jh, h, lam, mu, rho, nu + self.reg, 2.0,
+                                c, grad, shift, lmw)
+        s = np.zeros((M, n))
+        dm = np.zeros(M)
+        iters = np.zeros(M, np.int64)
+        settled = np.zeros(M, bool)
+        stageqp.box_qp_stages(c_(d["AB"]), c_(d["Jy"]), order, ptr, gorder, gptr, block, dest, c_(d["w_r"]), 2.0, lmw,
+                              c, shift, rho, -1.0 - X, 1.0 - X, sets, self.qp_iters, s, dm, iters, settled)
+        lam_p, mu_p = np.empty_like(lam), np.empty_like(mu)
+        kernels.qp_multipliers(Jg, g, Jh, h, lam, mu, rho, s, lam_p, mu_p)
+        return s, lam_p, mu_p, dm, grad
+
     def step(self, X, d, lam, mu, nu, rho, pvec, sets):
         """The projection s (M, n), the implied multipliers lam^+, mu^+, the model decrease
         m(s) - m(0) and the gradient of L_rho, for models at X with derivatives d.
         ``sets`` (M, n_g + 2n) bool: the active sets to start from, updated in place."""
+        if self._stage_projection(d):
+            return self._step_stages(X, d, lam, mu, nu, rho, sets)
         P = self.problem
         M, n = X.shape
         B = np.ascontiguousarray(self.metric_matrix(X, d, lam, mu, pvec))

@@ -1,0 +1,614 @@
+"""The metric projection of the neurodynamic model in stage form: a Riccati recursion per pass.
+
+:func:`neuroplan.solvers.kernels.box_qp` solves every model's projection
+
+    min over lo <= s <= hi of  m(s) = c.s + s'Bs/2 + rho/2 ||(shift + J_g s)^+||^2,
+    B = 2 J_r^T J_r + rho J_h^T J_h + w I            (the Gauss-Newton metric, w the LM weight)
+
+with dense matrices: B + rho J_A^T J_A is formed and a Cholesky factor of its free block is taken
+per pass, O(n^3) = O(K^3) with n = m K inputs. Single shooting makes those matrices dense, but
+they are products of a chain: every row of J_r, J_g, J_h is a row Jy of one stage k in that
+stage's variables y_k = (z_k, x_k, x_{k-1}) times Y_k = dy_k/dx, and the state's sensitivity
+follows dz_{k+1} = A_k dz_k + B_k dx_k (:mod:`neuroplan.problems.structured`). So the same
+projection can be solved without them:
+
+* a product J d (every row's value for an input step d) is a forward sweep of the linearised
+  dynamics, a product J^T v (the gradient, B d) a backward (adjoint) sweep, each O(K);
+* the Newton direction on the free inputs, H_FF d_F = -grad_F - H_FW d_W with
+  H = B + rho J_A^T J_A, is the minimiser of an LQ problem in the states dz_k and the inputs
+  d_k (the fixed ones set to d_W) with stage weights Jy^T Jy of the stage's rows (residuals
+  2 w_r^2, the active penalty rows and J_h's rows rho) and w on the inputs: one backward
+  Riccati recursion and one forward sweep, O(K (n_x + m)^3), in the augmented state
+  xi_k = (dz_k, d_{k-1}) (the input-rate residuals couple d_k with d_{k-1}).
+
+The iteration is :func:`~neuroplan.solvers.kernels.box_qp`'s (the same penalty and bound sets,
+the same projected Newton passes, the same exact line search and stopping test) with these
+O(K) pieces in place of the dense ones, so it returns the same minimiser up to rounding
+(``tests/test_stageqp.py`` compares the two). The dense kernel is faster for short horizons
+(its per-pass cost has a small constant); ``neuro.projection`` chooses (see
+:class:`~neuroplan.solvers.neurodynamics.NeurodynamicModel`).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+_jit = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+
+
+@_jit
+def _forward(AB, Jy, order, ptr, d, nx, m, K, vals, dz, y):
+    """vals[r] = Jy[r] . dy_k for every row r of stage k (rows ``order[ptr[k]:ptr[k+1]]``), with
+    dy_k = (dz_k, d_k, d_{k-1}), dz_0 = 0, d_{-1} = 0, dz_{k+1} = A_k dz_k + B_k d_k."""
+    ny = nx + 2 * m
+    for i in range(nx):
+        dz[i] = 0.0
+    for k in range(K):
+        for i in range(nx):
+            y[i] = dz[i]
+        for j in range(m):
+            y[nx + j] = d[k * m + j]
+            y[nx + m + j] = d[(k - 1) * m + j] if k > 0 else 0.0
+        for p in range(ptr[k], ptr[k + 1]):
+            r = order[p]
+            v = 0.0
+            for i in range(ny):
+                v += Jy[r, i] * y[i]
+            vals[r] = v
+        if k < K - 1:
+            for i in range(nx):
+                v = 0.0
+                for j in range(nx):
+                    v += AB[k, i, j] * y[j]
+                for j in range(m):
+                    v += AB[k, i, nx + j] * y[nx + j]
+                dz[i] = v
+
+
+@_jit
+def _adjoint(AB, Jy, order, ptr, wrow, nx, m, K, out, mu, tmp, gy):
+    """out = sum_r wrow[r] Jy[r] Y_k (the transposed product J^T wrow), by the backward sweep
+    mu_k = gy_k,z + A_k^T mu_{k+1}: out[d_k] = gy_k,x + B_k^T mu_{k+1} + gy_{k+1},prev."""
+    ny = nx + 2 * m
+    for a in range(K * m):
+        out[a] = 0.0
+    for i in range(nx):
+        mu[i] = 0.0
+    for k in range(K - 1, -1, -1):
+        for i in range(ny):
+            gy[i] = 0.0
+        for p in range(ptr[k], ptr[k + 1]):
+            r = order[p]
+            w = wrow[r]
+            if w != 0.0:
+                for i in range(ny):
+                    gy[i] += w * Jy[r, i]
+        for j in range(m):
+            v = gy[nx + j]
+            if k < K - 1:
+                for i in range(nx):
+                    v += AB[k, i, nx + j] * mu[i]
+            out[k * m + j] += v
+            if k > 0:
+                out[(k - 1) * m + j] += gy[nx + m + j]
+        if k > 0:
+            for i in range(nx):
+                v = gy[i]
+                if k < K - 1:
+                    for j in range(nx):
+                        v += AB[k, j, i] * mu[j]
+                tmp[i] = v
+            for i in range(nx):
+                mu[i] = tmp[i]
+
+
+@_jit
+def _small_chol(A, nf):
+    """Cholesky factor of A[:nf, :nf] in place (lower); False if not positive definite."""
+    for j in range(nf):
+        dd = A[j, j]
+        for k in range(j):
+            dd -= A[j, k] * A[j, k]
+        if not dd > 0.0:
+            return False
+        dd = np.sqrt(dd)
+        A[j, j] = dd
+        for i in range(j + 1, nf):
+            v = A[i, j]
+            for k in range(j):
+                v -= A[i, k] * A[j, k]
+            A[i, j] = v / dd
+    return True
+
+
+@_jit
+def _small_solve(L, b, nf):
+    """Solve (L L^T) x = b[:nf] in place, L from :func:`_small_chol`."""
+    for i in range(nf):
+        v = b[i]
+        for k in range(i):
+            v -= L[i, k] * b[k]
+        b[i] = v / L[i, i]
+    for i in range(nf - 1, -1, -1):
+        v = b[i]
+        for k in range(i + 1, nf):
+            v -= L[k, i] * b[k]
+        b[i] = v / L[i, i]
+
+
+@_jit
+def _riccati(AB, Jy, Qres, gorder, gptr, act_row, r, w, gr, d, isfree, nx, m, K,
+             Pm, pv, Kst, kst, Q, Hxx, Hxd, Hdd, hx, hd, PA, PG, Lf, bf, xi, xn, idx):
+    """The Newton direction: d[free] minimises gr.d + d'Hd/2 with d[~free] as given, H the
+    projection's metric B + rho J_A^T J_A in stage form (module docstring). False if a stage's
+    free block is not positive definite."""
+    ny = nx + 2 * m
+    nxi = nx + m
+    # xi = (dz, d_prev): its index in y
+    for i in range(nxi):
+        for j in range(nxi):
+            Pm[i, j] = 0.0
+        pv[i] = 0.0
+    for k in range(K - 1, -1, -1):
+        # the stage's weight in y: the residual and h rows' (fixed for the call) + the active penalty rows'
+        for i in range(ny):
+            for j in range(ny):
+                Q[i, j] = Qres[k, i, j]
+        for p in range(gptr[k], gptr[k + 1]):
+            row = gorder[p]
+            if act_row[row]:
+                for i in range(ny):
+                    ji = r * Jy[row, i]
+                    if ji != 0.0:
+                        for j in range(ny):
+                            Q[i, j] += ji * Jy[row, j]
+        for i in range(nxi):
+            yi = i if i < nx else i + m
+            for j in range(nxi):
+                yj = j if j < nx else j + m
+                Hxx[i, j] = Q[yi, yj]
+            for j in range(m):
+                Hxd[i, j] = Q[yi, nx + j]
+            hx[i] = 0.0
+        for i in range(m):
+            for j in range(m):
+                Hdd[i, j] = Q[nx + i, nx + j]
+            Hdd[i, i] += w
+            hd[i] = gr[k * m + i]
+        if k < K - 1:
+            # value function of stage k + 1: V(xi) = xi'P xi/2 + p.xi, xi_{k+1} = (A dz + B d, d)
+            for i in range(nxi):  # PA = P[:, :nx] A, PG = P[:, :nx] B + P[:, nx:]
+                for j in range(nx):
+                    v = 0.0
+                    for l in range(nx):
+                        v += Pm[i, l] * AB[k, l, j]
+                    PA[i, j] = v
+                for j in range(m):
+                    v = Pm[i, nx + j]
+                    for l in range(nx):
+                        v += Pm[i, l] * AB[k, l, nx + j]
+                    PG[i, j] = v
+            for i in range(nx):
+                for j in range(nx):
+                    v = 0.0
+                    for l in range(nx):
+                        v += AB[k, l, i] * PA[l, j]
+                    Hxx[i, j] += v
+                for j in range(m):
+                    v = 0.0
+                    for l in range(nx):
+                        v += AB[k, l, i] * PG[l, j]
+                    Hxd[i, j] += v
+                v = 0.0
+                for l in range(nx):
+                    v += AB[k, l, i] * pv[l]
+                hx[i] += v
+            for i in range(m):
+                for j in range(m):
+                    v = PG[nx + i, j]
+                    for l in range(nx):
+                        v += AB[k, l, nx + i] * PG[l, j]
+                    Hdd[i, j] += v
+                v = pv[nx + i]
+                for l in range(nx):
+                    v += AB[k, l, nx + i] * pv[l]
+                hd[i] += v
+        # free inputs of the stage: d_f = Kk xi + kk
+        nf = 0
+        for j in range(m):
+            if isfree[k * m + j]:
+                idx[nf] = j
+                nf += 1
+        for a in range(nf):
+            for b in range(nf):
+                Lf[a, b] = Hdd[idx[a], idx[b]]
+        if nf and not _small_chol(Lf, nf):
+            return False
+        # kk = -Hff^-1 (h_f + H_fW d_W)
+        for a in range(nf):
+            v = hd[idx[a]]
+            for j in range(m):
+                if not isfree[k * m + j]:
+                    v += Hdd[idx[a], j] * d[k * m + j]
+            bf[a] = -v
+        _small_solve(Lf, bf, nf)
+        for a in range(nf):
+            kst[k, a] = bf[a]
+        # Kk = -Hff^-1 H_f,xi (column by column)
+        for c in range(nxi):
+            for a in range(nf):
+                bf[a] = -Hxd[c, idx[a]]
+            _small_solve(Lf, bf, nf)
+            for a in range(nf):
+                Kst[k, a, c] = bf[a]
+        # P_k = Hxx + H_xi,f Kk, p_k = hx + H_xi,W d_W + H_xi,f kk
+        for i in range(nxi):
+            for j in range(nxi):
+                v = Hxx[i, j]
+                for a in range(nf):
+                    v += Hxd[i, idx[a]] * Kst[k, a, j]
+                Pm[i, j] = v
+            v = hx[i]
+            for j in range(m):
+                if not isfree[k * m + j]:
+                    v += Hxd[i, j] * d[k * m + j]
+            for a in range(nf):
+                v += Hxd[i, idx[a]] * kst[k, a]
+            pv[i] = v
+        for i in range(nxi):
+            for j in range(i):
+                v = 0.5 * (Pm[i, j] + Pm[j, i])
+                Pm[i, j] = v
+                Pm[j, i] = v
+    # forward: xi_0 = 0
+    for i in range(nxi):
+        xi[i] = 0.0
+    for k in range(K):
+        nf = 0
+        for j in range(m):
+            if isfree[k * m + j]:
+                idx[nf] = j
+                nf += 1
+        for a in range(nf):
+            v = kst[k, a]
+            for c in range(nxi):
+                v += Kst[k, a, c] * xi[c]
+            d[k * m + idx[a]] = v
+        if k < K - 1:
+            for i in range(nx):
+                v = 0.0
+                for j in range(nx):
+                    v += AB[k, i, j] * xi[j]
+                for j in range(m):
+                    v += AB[k, i, nx + j] * d[k * m + j]
+                xn[i] = v
+            for i in range(nx):
+                xi[i] = xn[i]
+            for j in range(m):
+                xi[nx + j] = d[k * m + j]
+    return True
+
+
+@_jit
+def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, c, shift, rho, lo, hi, sets,
+                  max_iter, s_out, dm_out, iters_out, settled_out):
+    """:func:`neuroplan.solvers.kernels.box_qp` for B = gn J_r^T J_r + rho J_h^T J_h + lmw I in stage
+    form, in place (same arguments after the stage data; see the module docstring).
+
+    AB (M, K-1, nx, nx+m): A_k, B_k; Jy (M, R, ny): the rows in stage variables (J_r's scaled
+    by w_r (M,)), ``block`` 0 (J_r), 1 (J_g), 2 (J_h), other (ignored); ``dest`` a J_g row's row
+    of g; ``order``/``ptr`` the rows of blocks 0-2 by stage, ``gorder``/``gptr`` those of J_g."""
+    M, n = c.shape
+    ng = shift.shape[1]
+    R = Jy.shape[1]
+    ny = Jy.shape[2]
+    K = ptr.shape[0] - 1
+    m = n // K
+    nx = ny - 2 * m
+    nxi = nx + m
+    s = np.empty(n)
+    st = np.empty(n)
+    d = np.empty(n)
+    gr = np.empty(n)
+    Bs = np.empty(n)
+    Bd = np.empty(n)
+    t = np.empty(ng)
+    act = np.empty(ng, np.bool_)
+    act_row = np.zeros(R, np.bool_)
+    u_ = np.empty(ng)
+    isfree = np.empty(n, np.bool_)
+    free = np.empty(n, np.int64)
+    vals = np.zeros(R)
+    wrow = np.zeros(R)
+    Qres = np.empty((K, ny, ny))
+    dz = np.empty(nx)
+    yv = np.empty(ny)
+    mu = np.empty(nx)
+    tmp = np.empty(nx)
+    gy = np.empty(ny)
+    Pm = np.empty((nxi, nxi))
+    pv = np.empty(nxi)
+    Kst = np.empty((K, m, nxi))
+    kst = np.empty((K, m))
+    Q = np.empty((ny, ny))
+    Hxx = np.empty((nxi, nxi))
+    Hxd = np.empty((nxi, m))
+    Hdd = np.empty((m, m))
+    hx = np.empty(nxi)
+    hd = np.empty(m)
+    PA = np.empty((nxi, nx))
+    PG = np.empty((nxi, m))
+    Lf = np.empty((m, m))
+    bf = np.empty(m)
+    xi = np.empty(nxi)
+    xn = np.empty(nx)
+    idx = np.empty(m, np.int64)
+    for k in range(M):
+        r = rho[k]
+        w = lmw[k]
+        wr2 = gn * w_r[k] * w_r[k]
+        ABk = AB[k]
+        Jyk = Jy[k]
+        # the stages' fixed weights: gn w_r^2 Jy'Jy of the residual rows, rho Jy'Jy of J_h's
+        for q in range(K):
+            for i in range(ny):
+                for j in range(ny):
+                    Qres[q, i, j] = 0.0
+            for p in range(ptr[q], ptr[q + 1]):
+                row = order[p]
+                b = block[row]
+                if b == 0 or b == 2:
+                    wt = wr2 if b == 0 else r
+                    for i in range(ny):
+                        ji = wt * Jyk[row, i]
+                        if ji != 0.0:
+                            for j in range(ny):
+                                Qres[q, i, j] += ji * Jyk[row, j]
+        for a in range(n):
+            s[a] = 0.0
+            Bs[a] = 0.0
+        for i in range(ng):
+            t[i] = shift[k, i]
+        m_cur = 0.0
+        settled = False
+        it = 0
+        prev_full = False
+        while it < max_iter:
+            it += 1
+            changed = False
+            for i in range(ng):
+                ai = t[i] > 0.0
+                if ai != sets[k, i]:
+                    changed = True
+                act[i] = ai
+                sets[k, i] = ai
+            # gradient at s: c + B s + rho J_A^T t_A (one adjoint sweep)
+            for p in range(gptr[K]):
+                row = gorder[p]
+                q = dest[row]
+                act_row[row] = act[q]
+                wrow[row] = r * t[q] if act[q] else 0.0
+            _adjoint(ABk, Jyk, gorder, gptr, wrow, nx, m, K, gr, mu, tmp, gy)
+            for a in range(n):
+                gr[a] += c[k, a] + Bs[a]
+            pg = 0.0
+            gmax = 0.0
+            nF = 0
+            for a in range(n):
+                q = min(max(s[a] - gr[a], lo[k, a]), hi[k, a]) - s[a]
+                pg = max(pg, abs(q))
+                gmax = max(gmax, abs(gr[a]))
+            eps_w = min(1e-3, pg)
+            for a in range(n):
+                up = s[a] >= hi[k, a] - eps_w and gr[a] < 0.0
+                dn = s[a] <= lo[k, a] + eps_w and gr[a] > 0.0
+                if up != sets[k, ng + a] or dn != sets[k, ng + n + a]:
+                    changed = True
+                sets[k, ng + a] = up
+                sets[k, ng + n + a] = dn
+                if not (up or dn):
+                    free[nF] = a
+                    nF += 1
+            if (prev_full and not changed) or pg <= 1e-15 * (1.0 + gmax):
+                settled = True
+                break
+            ok = True
+            for _rep in range(n + 1):
+                for a in range(n):
+                    d[a] = 0.0
+                    isfree[a] = False
+                    if sets[k, ng + a]:
+                        d[a] = hi[k, a] - s[a]
+                    elif sets[k, ng + n + a]:
+                        d[a] = lo[k, a] - s[a]
+                for i in range(nF):
+                    isfree[free[i]] = True
+                if not _riccati(ABk, Jyk, Qres, gorder, gptr, act_row, r, w, gr, d, isfree, nx, m, K,
+                                Pm, pv, Kst, kst, Q, Hxx, Hxd, Hdd, hx, hd, PA, PG, Lf, bf, xi, xn, idx):
+                    ok = False
+                    break
+                nF2 = 0
+                for i in range(nF):
+                    a = free[i]
+                    if (d[a] > 0.0 and s[a] >= hi[k, a]) or (d[a] < 0.0 and s[a] <= lo[k, a]):
+                        d[a] = 0.0
+                    else:
+                        free[nF2] = a
+                        nF2 += 1
+                if nF2 == nF:
+                    break
+                nF = nF2
+            if not ok:
+                break
+            tmax = 1e300
+            for a in range(n):
+                if d[a] > 0.0:
+                    tmax = min(tmax, (hi[k, a] - s[a]) / d[a])
+                elif d[a] < 0.0:
+                    tmax = min(tmax, (lo[k, a] - s[a]) / d[a])
+            if tmax < 0.0:
+                tmax = 0.0
+            # J d for every row (one forward sweep): u = J_g d, d'Bd from J_r d and J_h d
+            _forward(ABk, Jyk, order, ptr, d, nx, m, K, vals, dz, yv)
+            gd = 0.0
+            dd2 = 0.0
+            for a in range(n):
+                gd += gr[a] * d[a]
+                dd2 += d[a] * d[a]
+            qr = 0.0
+            qh = 0.0
+            for p in range(ptr[K]):
+                row = order[p]
+                b = block[row]
+                v = vals[row]
+                if b == 0:
+                    qr += v * v
+                elif b == 2:
+                    qh += v * v
+                else:
+                    u_[dest[row]] = v
+            dBd = wr2 * qr + r * qh + w * dd2
+            if not gd < 0.0:
+                break
+            t_lo = 0.0
+            t_hi = tmax
+            tt = min(1.0, tmax)
+            for _n in range(100):
+                dp = gd + tt * dBd
+                dpp = dBd
+                for i in range(ng):
+                    wv = t[i] + tt * u_[i]
+                    if wv > 0.0:
+                        dp += r * wv * u_[i]
+                        dpp += r * u_[i] * u_[i]
+                    if t[i] > 0.0:
+                        dp -= r * t[i] * u_[i]
+                if dp <= 0.0:
+                    t_lo = tt
+                    if tt >= tmax or dp >= -1e-14 * abs(gd):
+                        break
+                else:
+                    t_hi = tt
+                if t_hi - t_lo <= 1e-14 * t_hi:
+                    break
+                tn = tt - dp / dpp if dpp > 0.0 else -1.0
+                if not (t_lo < tn < t_hi):
+                    tn = 0.5 * (t_lo + t_hi) if t_hi < 1e299 else 2.0 * t_lo + 1.0
+                tt = tn
+            tt = t_lo
+            for a in range(n):
+                v = s[a] + tt * d[a]
+                st[a] = min(max(v, lo[k, a]), hi[k, a])
+            pen = 0.0
+            slope = 0.0
+            for i in range(ng):
+                wv = t[i] + tt * u_[i]
+                if wv > 0.0:
+                    pen += wv * wv
+                if t[i] > 0.0:
+                    pen -= t[i] * t[i]
+                    slope += t[i] * u_[i]
+            m_new = m_cur + tt * (gd - r * slope) + 0.5 * tt * tt * dBd + 0.5 * r * pen
+            if not m_new <= m_cur:
+                break
+            # B d (one adjoint sweep of the residual and h rows' values)
+            for p in range(ptr[K]):
+                row = order[p]
+                b = block[row]
+                wrow[row] = wr2 * vals[row] if b == 0 else (r * vals[row] if b == 2 else 0.0)
+            _adjoint(ABk, Jyk, order, ptr, wrow, nx, m, K, Bd, mu, tmp, gy)
+            for a in range(n):
+                s[a] = st[a]
+                Bs[a] += tt * (Bd[a] + w * d[a])
+            for i in range(ng):
+                t[i] += tt * u_[i]
+            m_cur = m_new
+            prev_full = tt == 1.0
+        if m_cur > 0.0:
+            m_cur = 0.0
+            for a in range(n):
+                s[a] = 0.0
+        for a in range(n):
+            s_out[k, a] = s[a]
+        dm_out[k] = m_cur
+        iters_out[k] = it
+        settled_out[k] = settled
+
+
+@_jit
+def qp_setup_stages(grad_f, Jr, Jg, g, Jh, h, lam, mu, rho, lm, gn, c, grad, shift, lmw):
+    """:func:`neuroplan.solvers.kernels.qp_setup` without forming B: c, grad and shift as there, and
+    the Levenberg-Marquardt weight lmw = lm x the largest diagonal entry of
+    gn J_r^T J_r + rho J_h^T J_h + rho J_A^T J_A (A = {lam + rho g > 0}) from the columns' sums of squares."""
+    M, n = grad_f.shape
+    ng = g.shape[1]
+    nh = h.shape[1]
+    nr = Jr.shape[1]
+    diag = np.empty(n)
+    for k in range(M):
+        r = rho[k]
+        for a in range(n):
+            c[k, a] = grad_f[k, a]
+            diag[a] = 0.0
+        for q in range(nr):
+            for a in range(n):
+                diag[a] += Jr[k, q, a] * Jr[k, q, a]
+        for a in range(n):
+            diag[a] *= gn
+        for q in range(nh):
+            wq = mu[k, q] + r * h[k, q]
+            for a in range(n):
+                ja = Jh[k, q, a]
+                c[k, a] += wq * ja
+                diag[a] += r * ja * ja
+        for a in range(n):
+            grad[k, a] = c[k, a]
+        for i in range(ng):
+            shift[k, i] = lam[k, i] / r + g[k, i]
+            ai = lam[k, i] + r * g[k, i]
+            if ai > 0.0:
+                for a in range(n):
+                    ja = Jg[k, i, a]
+                    grad[k, a] += ai * ja
+                    diag[a] += r * ja * ja
+        scale = 1e-12
+        for a in range(n):
+            if diag[a] > scale:
+                scale = diag[a]
+        lmw[k] = lm[k] * scale
+
+
+def stage_rows(row_stage: np.ndarray, row_block: np.ndarray, K: int):
+    """(order, ptr, gorder, gptr): the rows of blocks 0-2 (J_r, J_g, J_h) and of block 1 alone,
+    grouped by stage (stable), with their stage offsets."""
+    sel = np.flatnonzero(row_block <= 2)
+    order = sel[np.argsort(row_stage[sel], kind="stable")].astype(np.int64)
+    ptr = np.searchsorted(row_stage[order], np.arange(K + 1)).astype(np.int64)
+    gsel = np.flatnonzero(row_block == 1)
+    gorder = gsel[np.argsort(row_stage[gsel], kind="stable")].astype(np.int64)
+    gptr = np.searchsorted(row_stage[gorder], np.arange(K + 1)).astype(np.int64)
+    return order, ptr, gorder, gptr
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the kernels before any clock starts."""
+    K, m, nx, ng = 2, 1, 1, 1
+    ny, n = nx + 2 * m, K * m
+    block = np.array([0, 0, 1, 2], np.int64)
+    stage = np.array([0, 1, 1, 1], np.int64)
+    dest = np.array([0, 1, 0, 0], np.int64)
+    order, ptr, gorder, gptr = stage_rows(stage, block, K)
+    M = 1
+    z = np.zeros((M, n))
+    Jr, Jg, Jh = np.ones((M, 2, n)), np.ones((M, ng, n)), np.ones((M, 1, n))
+    lmw = np.ones(M)
+    qp_setup_stages(z, Jr, Jg, np.zeros((M, ng)), Jh, np.zeros((M, 1)), np.zeros((M, ng)), np.zeros((M, 1)), np.ones(M),
+                    np.ones(M), 2.0, z.copy(), z.copy(), np.zeros((M, ng)), lmw)
+    box_qp_stages(np.ones((M, K - 1, nx, nx + m)), np.ones((M, 4, ny)), order, ptr, gorder, gptr, block, dest, np.ones(M),
+                  2.0, lmw, np.ones((M, n)), np.zeros((M, ng)), np.ones(M), -np.ones((M, n)), np.ones((M, n)),
+                  np.zeros((M, ng + 2 * n), np.bool_), 5, np.zeros((M, n)), np.zeros(M), np.zeros(M, np.int64),
+                  np.zeros(M, np.bool_))
+
+
+__all__ = ["box_qp_stages", "qp_setup_stages", "stage_rows", "warm_up"]

@@ -1,0 +1,151 @@
+"""The metric projection in stage form (neuroplan/solvers/stageqp.py, issue 17) against the dense
+kernel it replaces for long horizons (neuroplan/solvers/kernels.py): on random stage data, whose
+dense Jacobians come from the same chain rule the problems use (problems/structured.py), the
+same minimiser, value and settled sets; and on a real recorded problem, CNO returns the same
+point with either projection."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from neuroplan.problems.structured import _project, _sensitivities
+from neuroplan.solvers import kernels, stageqp
+
+
+def _stage_data(rng, M=4, K=7, nx=3, m=2, nr=3, nc=4, nh=2):
+    """Random stage data and the dense Jacobians they stand for."""
+    ny = nx + 2 * m
+    AB = 0.6 * rng.standard_normal((M, K - 1, nx, nx + m))
+    stage = np.array([k for k in range(K) for _ in range(nr)] + [k for k in range(K) for _ in range(nc)]
+                     + [K - 1] * (nh + 1), np.int64)
+    block = np.array([0] * (K * nr) + [1] * (K * nc) + [2] * nh + [3], np.int64)
+    ng = K * nc
+    dest = np.concatenate([np.arange(K * nr), rng.permutation(ng), np.arange(nh), [0]]).astype(np.int64)
+    R = stage.size
+    Jy = rng.standard_normal((M, R, ny))
+    Jy[:, stage == 0, nx + m:] = 0.0  # x_{-1} is a parameter
+    w_r = np.full(M, 0.7)
+    n = K * m
+    S = _sensitivities(AB, nx, m)
+    Jr, Jg, Jh, gf = np.empty((M, K * nr, n)), np.empty((M, ng, n)), np.empty((M, nh, n)), np.empty((M, 1, n))
+    _project(S, Jy, stage, dest, block, 0.7, Jr, Jg, Jh, gf)
+    return AB, Jy, stage, block, dest, w_r, Jr, Jg, Jh
+
+
+def _both(rng, rho, lm=1e-3, near=False, **kw):
+    AB, Jy, stage, block, dest, w_r, Jr, Jg, Jh = _stage_data(rng, **kw)
+    M, ng, n = Jg.shape
+    nh = Jh.shape[1]
+    grad_f = rng.standard_normal((M, n))
+    g = rng.standard_normal((M, ng))
+    h = 0.1 * rng.standard_normal((M, nh))
+    lam = np.maximum(rng.standard_normal((M, ng)), 0.0)
+    mu = rng.standard_normal((M, nh))
+    rv = np.full(M, rho)
+    lmv = np.full(M, lm)
+    X = rng.uniform(-1, 1, (M, n))
+    if near:  # inputs at or near their bounds, where the bound set decides
+        X[:, ::3] = np.sign(X[:, ::3]) * (1.0 - rng.uniform(0, 1e-3, X[:, ::3].shape))
+    lo, hi = -1.0 - X, 1.0 - X
+    # dense: B = 2 J_r'J_r, then qp_setup adds rho J_h'J_h and the LM weight
+    B = 2.0 * Jr.transpose(0, 2, 1) @ Jr
+    c1, gr1, sh1 = np.empty((M, n)), np.empty((M, n)), np.empty((M, ng))
+    kernels.qp_setup(B, grad_f, Jg, g, Jh, h, lam, mu, rv, lmv, c1, gr1, sh1)
+    out = {}
+    sets = np.zeros((M, ng + 2 * n), bool)
+    s, dm, it, st = np.zeros((M, n)), np.zeros(M), np.zeros(M, np.int64), np.zeros(M, bool)
+    kernels.box_qp(B, c1, Jg, sh1, rv, lo, hi, sets, 50, s, dm, it, st)
+    out["dense"] = (s, dm, st, sets, c1, gr1, sh1)
+    c2, gr2, sh2, lmw = np.empty((M, n)), np.empty((M, n)), np.empty((M, ng)), np.empty(M)
+    stageqp.qp_setup_stages(grad_f, Jr, Jg, g, Jh, h, lam, mu, rv, lmv, 2.0, c2, gr2, sh2, lmw)
+    order, ptr, gorder, gptr = stageqp.stage_rows(stage, block, AB.shape[1] + 1)
+    sets2 = np.zeros((M, ng + 2 * n), bool)
+    s2, dm2, it2, st2 = np.zeros((M, n)), np.zeros(M), np.zeros(M, np.int64), np.zeros(M, bool)
+    stageqp.box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, 2.0, lmw, c2, sh2, rv, lo, hi, sets2,
+                          50, s2, dm2, it2, st2)
+    out["stages"] = (s2, dm2, st2, sets2, c2, gr2, sh2)
+    # the full metric for reference checks
+    Bfull = 2.0 * Jr.transpose(0, 2, 1) @ Jr + rho * Jh.transpose(0, 2, 1) @ Jh + lmw[:, None, None] * np.eye(n)
+    return out, Bfull, Jg, rv, lo, hi
+
+
+@pytest.mark.parametrize("rho", [1.0, 1e3, 1e6])
+@pytest.mark.parametrize("near", [False, True])
+def test_stage_projection_is_the_dense_one(rho, near):
+    """The same minimiser (to rounding), value and sets; the stage form's s is the minimiser of
+    the dense metric's piecewise quadratic (its projected gradient vanishes)."""
+    for seed in range(3):
+        rng = np.random.default_rng(100 + seed)
+        out, Bf, Jg, rv, lo, hi = _both(rng, rho, near=near)
+        s1, dm1, st1, sets1, c1, gr1, sh1 = out["dense"]
+        s2, dm2, st2, sets2, c2, gr2, sh2 = out["stages"]
+        np.testing.assert_array_equal(c1, c2)
+        np.testing.assert_allclose(gr2, gr1, rtol=0, atol=1e-12 * (1 + np.abs(gr1).max()))
+        np.testing.assert_array_equal(sh1, sh2)
+        # the stage form settles on every model; the dense kernel stops on one (seed 100, rho = 1)
+        # at the minimiser (projected gradient 5e-15, the same s to 4e-16) before its settle test fires
+        assert st2.all() and st1.sum() >= st1.size - 1
+        np.testing.assert_allclose(s2, s1, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(dm2, dm1, rtol=1e-8, atol=1e-12)
+        np.testing.assert_array_equal(sets1[st1], sets2[st1])
+        for k in range(s2.shape[0]):
+            gm = c2[k] + Bf[k] @ s2[k] + rv[k] * Jg[k].T @ np.maximum(sh2[k] + Jg[k] @ s2[k], 0.0)
+            pg = np.abs(s2[k] - np.clip(s2[k] - gm, lo[k], hi[k])).max()
+            assert pg <= 1e-9 * (1.0 + np.abs(gm).max())
+
+
+def test_lm_weight_is_the_largest_diagonal_entry():
+    """qp_setup_stages' LM weight is lm x the largest diagonal entry of 2 J_r'J_r + rho J_h'J_h +
+    rho J_A'J_A, the dense qp_setup's rule without forming the matrix."""
+    rng = np.random.default_rng(5)
+    AB, Jy, stage, block, dest, w_r, Jr, Jg, Jh = _stage_data(rng)
+    M, ng, n = Jg.shape
+    g = rng.standard_normal((M, ng))
+    lam = np.maximum(rng.standard_normal((M, ng)), 0.0)
+    rho = 7.0
+    h, mu = np.zeros((M, Jh.shape[1])), np.zeros((M, Jh.shape[1]))
+    c, gr, sh, lmw = np.empty((M, n)), np.empty((M, n)), np.empty((M, ng)), np.empty(M)
+    stageqp.qp_setup_stages(np.zeros((M, n)), Jr, Jg, g, Jh, h, lam, mu, np.full(M, rho), np.full(M, 0.01), 2.0,
+                            c, gr, sh, lmw)
+    for k in range(M):
+        A = lam[k] + rho * g[k] > 0
+        D = 2.0 * Jr[k].T @ Jr[k] + rho * Jh[k].T @ Jh[k] + rho * Jg[k][A].T @ Jg[k][A]
+        assert lmw[k] == pytest.approx(0.01 * np.diag(D).max(), rel=1e-12)
+
+
+BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
+
+
+@pytest.mark.skipif(not BANK.exists(), reason="no recorded bank")
+@pytest.mark.parametrize("case", ["a-uwv-s0-k000", "d-asv-s1-k004"])
+def test_cno_with_either_projection_returns_the_same_point(case):
+    """On a recorded problem stretched to K = 40, CNO with neuro.projection: stages and dense
+    (the same random stream) ends at the same point to 1e-8, feasible, with the same objective."""
+    from neuroplan.bench import bank as Bk
+    from neuroplan.bench import harness as H
+    from neuroplan.bench.scaling import _resize_warm
+    from neuroplan.config import vehicle_from_resolved
+    from neuroplan.solvers.cno import CNO
+    from neuroplan.vehicles import make_vehicle
+    bk = Bk.load_bank(BANK)
+    if bk.layout != Bk.BANK_LAYOUT:
+        pytest.skip("the bank was recorded for another layout")
+    bp = next(p for p in bk.problems if p.problem == case)
+    res0 = H.apply_settings(bk.runs[bp.run], {})
+    nx = make_vehicle(vehicle_from_resolved(res0)).nx
+    P, res, _ = H._Problems().get(res0, bp.kind, H._n_facets(nx, bp.pvec), 40)
+    warm = _resize_warm(bp.warm, bp.warm.shape[1], 40 * P.m)
+    out = {}
+    for mode in ("dense", "stages"):
+        cno = CNO(P, dict(res["neuro"], projection=mode), dict(res["cno"]))
+        with np.errstate(all="ignore"):
+            r = cno.solve(bp.pvec, list(warm), np.random.default_rng(3), 1e9)
+        out[mode] = r.x
+    np.testing.assert_allclose(out["stages"], out["dense"], rtol=0, atol=1e-8)
+    J, ok = H.judge(P, out["stages"], bp.pvec, float(res["cno"]["feas_tol"]))
+    J2, ok2 = H.judge(P, out["dense"], bp.pvec, float(res["cno"]["feas_tol"]))
+    assert ok[0] and ok2[0]
+    assert float(J[0]) == pytest.approx(float(J2[0]), rel=1e-9)
