@@ -60,11 +60,13 @@ def _both(rng, rho, lm=1e-3, near=False, **kw):
     kernels.box_qp(B, c1, Jg, sh1, rv, lo, hi, sets, 50, s, dm, it, st)
     out["dense"] = (s, dm, st, sets, c1, gr1, sh1)
     c2, gr2, sh2, lmw = np.empty((M, n)), np.empty((M, n)), np.empty((M, ng)), np.empty(M)
-    stageqp.qp_setup_stages(grad_f, Jr, Jg, g, Jh, h, lam, mu, rv, lmv, 2.0, c2, gr2, sh2, lmw)
-    order, ptr, gorder, gptr = stageqp.stage_rows(stage, block, AB.shape[1] + 1)
+    G = stageqp.stage_rows(stage, block, AB.shape[1] + 1)
+    Q = np.empty((M, AB.shape[1] + 1, Jy.shape[2], Jy.shape[2]))
+    stageqp.qp_setup_stages(grad_f, AB, Jy, *G["all"], *G["g"], *G["h"], block, dest, w_r, g, h, lam, mu, rv, lmv, 2.0,
+                            c2, gr2, sh2, lmw, Q)
     sets2 = np.zeros((M, ng + 2 * n), bool)
     s2, dm2, it2, st2 = np.zeros((M, n)), np.zeros(M), np.zeros(M, np.int64), np.zeros(M, bool)
-    stageqp.box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, 2.0, lmw, c2, sh2, rv, lo, hi, sets2,
+    stageqp.box_qp_stages(AB, Jy, *G["all"], *G["g"], block, dest, w_r, 2.0, lmw, Q, c2, sh2, rv, lo, hi, sets2,
                           50, s2, dm2, it2, st2)
     out["stages"] = (s2, dm2, st2, sets2, c2, gr2, sh2)
     # the full metric for reference checks
@@ -82,7 +84,7 @@ def test_stage_projection_is_the_dense_one(rho, near):
         out, Bf, Jg, rv, lo, hi = _both(rng, rho, near=near)
         s1, dm1, st1, sets1, c1, gr1, sh1 = out["dense"]
         s2, dm2, st2, sets2, c2, gr2, sh2 = out["stages"]
-        np.testing.assert_array_equal(c1, c2)
+        np.testing.assert_allclose(c2, c1, rtol=0, atol=1e-12 * (1 + np.abs(c1).max()))
         np.testing.assert_allclose(gr2, gr1, rtol=0, atol=1e-12 * (1 + np.abs(gr1).max()))
         np.testing.assert_array_equal(sh1, sh2)
         # the stage form settles on every model; the dense kernel stops on one (seed 100, rho = 1)
@@ -97,23 +99,94 @@ def test_stage_projection_is_the_dense_one(rho, near):
             assert pg <= 1e-9 * (1.0 + np.abs(gm).max())
 
 
+def _setup_inputs(rng, **kw):
+    AB, Jy, stage, block, dest, w_r, Jr, Jg, Jh = _stage_data(rng, **kw)
+    M, ng, n = Jg.shape
+    nh = Jh.shape[1]
+    G = stageqp.stage_rows(stage, block, AB.shape[1] + 1)
+    g, h = rng.standard_normal((M, ng)), rng.standard_normal((M, nh))
+    lam, mu = np.maximum(rng.standard_normal((M, ng)), 0.0), rng.standard_normal((M, nh))
+    return AB, Jy, block, dest, w_r, Jr, Jg, Jh, G, g, h, lam, mu
+
+
 def test_lm_weight_is_the_largest_diagonal_entry():
     """qp_setup_stages' LM weight is lm x the largest diagonal entry of 2 J_r'J_r + rho J_h'J_h +
-    rho J_A'J_A, the dense qp_setup's rule without forming the matrix."""
+    rho J_A'J_A, the dense qp_setup's rule, by the backward recursion instead of the matrix."""
     rng = np.random.default_rng(5)
-    AB, Jy, stage, block, dest, w_r, Jr, Jg, Jh = _stage_data(rng)
+    AB, Jy, block, dest, w_r, Jr, Jg, Jh, G, g, h, lam, mu = _setup_inputs(rng)
     M, ng, n = Jg.shape
-    g = rng.standard_normal((M, ng))
-    lam = np.maximum(rng.standard_normal((M, ng)), 0.0)
     rho = 7.0
-    h, mu = np.zeros((M, Jh.shape[1])), np.zeros((M, Jh.shape[1]))
     c, gr, sh, lmw = np.empty((M, n)), np.empty((M, n)), np.empty((M, ng)), np.empty(M)
-    stageqp.qp_setup_stages(np.zeros((M, n)), Jr, Jg, g, Jh, h, lam, mu, np.full(M, rho), np.full(M, 0.01), 2.0,
-                            c, gr, sh, lmw)
+    Q = np.empty((M, AB.shape[1] + 1, Jy.shape[2], Jy.shape[2]))
+    stageqp.qp_setup_stages(np.zeros((M, n)), AB, Jy, *G["all"], *G["g"], *G["h"], block, dest, w_r, g, h, lam, mu,
+                            np.full(M, rho), np.full(M, 0.01), 2.0, c, gr, sh, lmw, Q)
     for k in range(M):
         A = lam[k] + rho * g[k] > 0
         D = 2.0 * Jr[k].T @ Jr[k] + rho * Jh[k].T @ Jh[k] + rho * Jg[k][A].T @ Jg[k][A]
         assert lmw[k] == pytest.approx(0.01 * np.diag(D).max(), rel=1e-12)
+
+
+def test_multipliers_and_kkt_parts_in_stage_form():
+    """qp_multipliers_stages and kkt_parts_stages give the dense kernels' numbers (to rounding),
+    and a non-finite entry of the stage data makes the natural residual NaN."""
+    rng = np.random.default_rng(9)
+    AB, Jy, block, dest, w_r, Jr, Jg, Jh, G, g, h, lam, mu = _setup_inputs(rng)
+    M, ng, n = Jg.shape
+    nh = Jh.shape[1]
+    rv = np.full(M, 30.0)
+    s = rng.uniform(-0.3, 0.3, (M, n))
+    out = [np.empty((M, ng)), np.empty((M, nh)), np.empty((M, ng)), np.empty((M, nh))]
+    kernels.qp_multipliers(Jg, g, Jh, h, lam, mu, rv, s, out[0], out[1])
+    stageqp.qp_multipliers_stages(AB, Jy, *G["gh"], block, dest, g, h, lam, mu, rv, s, out[2], out[3])
+    np.testing.assert_allclose(out[2], out[0], rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(out[3], out[1], rtol=1e-12, atol=1e-10)
+    grad_f = rng.standard_normal((M, n))
+    X = rng.uniform(-1, 1, (M, n))
+    a = [np.empty(M) for _ in range(6)]
+    kernels.kkt_parts(grad_f, Jg, Jh, g, h, X, lam, mu, a[0], a[1], a[2])
+    stageqp.kkt_parts_stages(grad_f, AB, Jy, *G["gh"], block, dest, g, h, X, lam, mu, a[3], a[4], a[5])
+    np.testing.assert_allclose(a[3], a[0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(a[4], a[1])
+    np.testing.assert_array_equal(a[5], a[2])
+    Jy[1, G["g"][0][0], 0] = np.nan
+    stageqp.kkt_parts_stages(grad_f, AB, Jy, *G["gh"], block, dest, g, h, X, lam, mu, a[3], a[4], a[5])
+    assert np.isnan(a[3][1]) and np.isfinite(a[3][[0, 2, 3]]).all()
+
+
+def _stage_qp(AB, Jy, stage, block, dest, w_r, c, shift, rho, lo, hi, lm=1e-3):
+    M, n = c.shape
+    ng = shift.shape[1]
+    G = stageqp.stage_rows(stage, block, AB.shape[1] + 1)
+    Q = np.empty((M, AB.shape[1] + 1, Jy.shape[2], Jy.shape[2]))
+    lmw = np.empty(M)
+    z = np.zeros((M, n))
+    nh = int((block == 2).sum())
+    stageqp.qp_setup_stages(z, AB, Jy, *G["all"], *G["g"], *G["h"], block, dest, w_r, shift, np.zeros((M, nh)),
+                            np.zeros((M, ng)), np.zeros((M, nh)), rho, np.full(M, lm), 2.0, z.copy(), z.copy(),
+                            np.empty((M, ng)), lmw, Q)
+    out = (np.zeros((M, n)), np.zeros(M), np.zeros(M, np.int64), np.zeros(M, bool))
+    stageqp.box_qp_stages(AB, Jy, *G["all"], *G["g"], block, dest, w_r, 2.0, lmw, Q, c, shift, rho, lo, hi,
+                          np.zeros((M, ng + 2 * n), bool), 50, *out)
+    return out
+
+
+def test_nonfinite_stage_data_stay_put():
+    """A model whose stage data are not finite returns s = 0 (it stays put, not settled); the
+    other models' projections are unaffected."""
+    rng = np.random.default_rng(11)
+    AB, Jy, stage, block, dest, w_r, Jr, Jg, Jh = _stage_data(rng)
+    M, ng, n = Jg.shape
+    c, shift = rng.standard_normal((M, n)), rng.standard_normal((M, ng))
+    rho = np.full(M, 10.0)
+    X = rng.uniform(-1, 1, (M, n))
+    ref = _stage_qp(AB, Jy, stage, block, dest, w_r, c, shift, rho, -1.0 - X, 1.0 - X)
+    Jy[2, 5, 1] = np.inf
+    got = _stage_qp(AB, Jy, stage, block, dest, w_r, c, shift, rho, -1.0 - X, 1.0 - X)
+    assert ref[3].all()
+    assert not got[3][2] and not got[0][2].any() and got[1][2] == 0.0
+    keep = [0, 1, 3]
+    np.testing.assert_array_equal(got[0][keep], ref[0][keep])
+    assert got[3][keep].all()
 
 
 BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
@@ -123,7 +196,9 @@ BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
 @pytest.mark.parametrize("case", ["a-uwv-s0-k000", "d-asv-s1-k004"])
 def test_cno_with_either_projection_returns_the_same_point(case):
     """On a recorded problem stretched to K = 40, CNO with neuro.projection: stages and dense
-    (the same random stream) ends at the same point to 1e-8, feasible, with the same objective."""
+    (the same random stream) ends at the same point to 1e-6 (the rounding of the two kernels is
+    not the same, and the models' paths carry it: 1e-8 apart on d-asv-s1-k004), feasible, with the
+    same objective to 1e-9."""
     from neuroplan.bench import bank as Bk
     from neuroplan.bench import harness as H
     from neuroplan.bench.scaling import _resize_warm
@@ -144,7 +219,7 @@ def test_cno_with_either_projection_returns_the_same_point(case):
         with np.errstate(all="ignore"):
             r = cno.solve(bp.pvec, list(warm), np.random.default_rng(3), 1e9)
         out[mode] = r.x
-    np.testing.assert_allclose(out["stages"], out["dense"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(out["stages"], out["dense"], rtol=0, atol=1e-6)
     J, ok = H.judge(P, out["stages"], bp.pvec, float(res["cno"]["feas_tol"]))
     J2, ok2 = H.judge(P, out["dense"], bp.pvec, float(res["cno"]["feas_tol"]))
     assert ok[0] and ok2[0]

@@ -48,11 +48,17 @@ def _agree(P, pvec, rng, M=3):
     """derivs and hessian of both modes at M random points (and random weights) agree to rounding."""
     X = rng.uniform(-1, 1, (M, P.n))
     a, b = P.derivs(X, pvec, mode="single"), P.derivs(X, pvec, mode="stages")
-    assert sorted(a) == sorted(b)
+    c = P.derivs(X, pvec, mode="stages", dense=False)  # the stage form alone (the neurodynamic model's, long K)
+    assert set(a) <= set(b) and set(b) - set(a) == {"AB", "Jy", "w_r"}
+    assert set(c) == set(b) - {"J_r", "J_g", "J_h"}
     for k in a:
         assert a[k].shape == b[k].shape, k
         scale = max(float(np.abs(a[k]).max()) if a[k].size else 0.0, 1.0)
         np.testing.assert_allclose(b[k], a[k], rtol=0, atol=1e-12 * scale, err_msg=k)
+        if k in c:  # f, g, h the same numbers; grad f by the adjoint sweep, to rounding
+            np.testing.assert_allclose(c[k], a[k], rtol=0, atol=1e-12 * scale, err_msg=k)
+    for k in ("AB", "Jy", "w_r"):
+        np.testing.assert_array_equal(c[k], b[k])
     W = np.abs(rng.normal(size=(M, P.n_g)))
     Vh = rng.normal(size=(M, P.n_h))
     Ha, Hb = P.hessian(X, pvec, W, Vh, mode="single"), P.hessian(X, pvec, W, Vh, mode="stages")

@@ -525,11 +525,13 @@ class HorizonProblem:
         f, g, h = self._call(self.f_fgh, [X, Pm], [(), (self.n_g,), (self.n_h,)])
         return f, g, h
 
-    def derivs(self, X: np.ndarray, pvec: np.ndarray, mode: str | None = None) -> dict:
+    def derivs(self, X: np.ndarray, pvec: np.ndarray, mode: str | None = None, dense: bool = True) -> dict:
         """f, grad f, J_r, g, J_g, h, J_h for candidates X (M, n), batched along axis 0, by
-        ``problem.derivatives`` (or ``mode``: 'stages' | 'single'; the same numbers to rounding)."""
+        ``problem.derivatives`` (or ``mode``: 'stages' | 'single'; the same numbers to rounding).
+        The stage mode adds the stage form of the Jacobians, and with ``dense=False`` returns it
+        instead of J_r, J_g, J_h (:meth:`StageDerivatives.derivs`); the single mode ignores ``dense``."""
         if (mode or self.derivatives) == "stages":
-            return self.stagewise_derivatives().derivs(X, pvec)
+            return self.stagewise_derivatives().derivs(X, pvec, dense=dense)
         self._single_functions()
         X = np.atleast_2d(X)
         Pm = np.broadcast_to(pvec, (X.shape[0], pvec.size))

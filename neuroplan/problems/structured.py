@@ -97,6 +97,97 @@ def _project(S, Jy, stage, dest, block, w_r, out_r, out_g, out_h, out_f):
 
 
 @_jit
+def _forward(AB, Jy, order, ptr, d, nx, m, K, vals, dz, y):
+    """vals[r] = Jy[r] . dy_k for every row r of stage k (rows ``order[ptr[k]:ptr[k+1]]``), with
+    dy_k = (dz_k, d_k, d_{k-1}), dz_0 = 0, d_{-1} = 0, dz_{k+1} = A_k dz_k + B_k d_k."""
+    ny = nx + 2 * m
+    for i in range(nx):
+        dz[i] = 0.0
+    for k in range(K):
+        for i in range(nx):
+            y[i] = dz[i]
+        for j in range(m):
+            y[nx + j] = d[k * m + j]
+            y[nx + m + j] = d[(k - 1) * m + j] if k > 0 else 0.0
+        for p in range(ptr[k], ptr[k + 1]):
+            r = order[p]
+            v = 0.0
+            for i in range(ny):
+                v += Jy[r, i] * y[i]
+            vals[r] = v
+        if k < K - 1:
+            for i in range(nx):
+                v = 0.0
+                for j in range(nx):
+                    v += AB[k, i, j] * y[j]
+                for j in range(m):
+                    v += AB[k, i, nx + j] * y[nx + j]
+                dz[i] = v
+
+
+@_jit
+def _adjoint(AB, Jy, order, ptr, wrow, nx, m, K, out, mu, tmp, gy):
+    """out = sum_r wrow[r] Jy[r] Y_k (the transposed product J^T wrow), by the backward sweep
+    mu_k = gy_k,z + A_k^T mu_{k+1}: out[d_k] = gy_k,x + B_k^T mu_{k+1} + gy_{k+1},prev."""
+    ny = nx + 2 * m
+    for a in range(K * m):
+        out[a] = 0.0
+    for i in range(nx):
+        mu[i] = 0.0
+    for k in range(K - 1, -1, -1):
+        for i in range(ny):
+            gy[i] = 0.0
+        for p in range(ptr[k], ptr[k + 1]):
+            r = order[p]
+            w = wrow[r]
+            if w != 0.0:
+                for i in range(ny):
+                    gy[i] += w * Jy[r, i]
+        for j in range(m):
+            v = gy[nx + j]
+            if k < K - 1:
+                for i in range(nx):
+                    v += AB[k, i, nx + j] * mu[i]
+            out[k * m + j] += v
+            if k > 0:
+                out[(k - 1) * m + j] += gy[nx + m + j]
+        if k > 0:
+            for i in range(nx):
+                v = gy[i]
+                if k < K - 1:
+                    for j in range(nx):
+                        v += AB[k, j, i] * mu[j]
+                tmp[i] = v
+            for i in range(nx):
+                mu[i] = tmp[i]
+
+
+@_jit
+def adjoint_rows(AB, Jy, order, ptr, W, nx, m, K, out):
+    """out[a] = sum_r W[a, r] Jy[a, r] Y_k for every model a (rows ``order``, grouped by stage by
+    ``ptr``; see :func:`_adjoint`): the transposed product J^T w of rows in stage form, O(K)."""
+    M = Jy.shape[0]
+    ny = nx + 2 * m
+    mu = np.empty(nx)
+    tmp = np.empty(nx)
+    gy = np.empty(ny)
+    for a in range(M):
+        _adjoint(AB[a], Jy[a], order, ptr, W[a], nx, m, K, out[a], mu, tmp, gy)
+
+
+@_jit
+def forward_rows(AB, Jy, order, ptr, D, nx, m, K, vals):
+    """vals[a, r] = Jy[a, r] Y_k D[a] for every model a and row r of ``order`` (the product J d of
+    rows in stage form, one forward sweep each; see :func:`_forward`)."""
+    M = Jy.shape[0]
+    ny = nx + 2 * m
+    dz = np.empty(nx)
+    y = np.empty(ny)
+    for a in range(M):
+        _forward(AB[a], Jy[a], order, ptr, D[a], nx, m, K, vals[a], dz, y)
+
+
+@_jit
 def _costates(AB, r, Jr, Ws, Jc, gl, inv_fs2):
     """lam (M, K-1, nx), lam[:, k] = lambda_{k+1}: lambda_{K-1} = gl, lambda_k = grad_z l_k + A_k^T lambda_{k+1},
     grad_z l_k = inv_fs2 r_k^T Jr_k + w_k^T Jc_k (their first nx columns)."""
@@ -155,6 +246,15 @@ def _hessian(S, Q):
                         for e in range(w):
                             H[a, c, e] += coef * T[j, e]
     return H
+
+
+def row_groups(row_stage: np.ndarray, row_block: np.ndarray, K: int, blocks) -> tuple[np.ndarray, np.ndarray]:
+    """(order, ptr): the rows whose block is in ``blocks``, grouped by stage (stable), and the
+    offsets of each stage's rows in ``order`` (stage k: order[ptr[k]:ptr[k + 1]])."""
+    sel = np.flatnonzero(np.isin(row_block, blocks))
+    order = sel[np.argsort(row_stage[sel], kind="stable")].astype(np.int64)
+    ptr = np.searchsorted(row_stage[order], np.arange(K + 1)).astype(np.int64)
+    return order, ptr
 
 
 class StageDerivatives:
@@ -251,6 +351,8 @@ class StageDerivatives:
         self._row_block = np.array([0] * n_rt + [1] * len(dst_g) + [2] * self.n_h + [3], np.int64)
         self.i_fscale = P.i_f_scale
         self.i_xprev = P.i_f_scale + 1
+        # the residual rows and f_rest's gradient row by stage (the gradient of f in stage form)
+        self._rf_order, self._rf_ptr = row_groups(self._row_stage, self._row_block, K, (0, 3))
 
     # ------------------------------------------------------------------ evaluation
     def _call(self, name: str, N: int, args: list[np.ndarray], shapes: list[tuple]) -> list[np.ndarray]:
@@ -293,13 +395,17 @@ class StageDerivatives:
         e["JrL"], e["JcL"], e["JhL"] = JrL.transpose(0, 2, 1), JcL.transpose(0, 2, 1), JhL.transpose(0, 2, 1)
         return e
 
-    def derivs(self, X: np.ndarray, pvec: np.ndarray) -> dict:
-        """As :meth:`HorizonProblem.derivs` (the same numbers to rounding)."""
+    def derivs(self, X: np.ndarray, pvec: np.ndarray, dense: bool = True) -> dict:
+        """As :meth:`HorizonProblem.derivs` (the same numbers to rounding), with the stage form
+        of the Jacobians beside them: A_k, B_k ("AB", (M, K-1, nx, nx+m)), every row in its
+        stage's variables ("Jy", (M, R, ny): J_r's, J_g's, J_h's and f_rest's gradient, see
+        ``_row_block``) and J_r's scale ("w_r"). ``dense=False``: the stage form alone (no J_r,
+        J_g, J_h; the gradient of f by one adjoint sweep), O(K) instead of O(K^2)."""
         P, K, m, nx = self.P, self.K, self.m, self.nx
         Yin, pvec = self._stages(X, pvec)
         M = Yin.shape[0]
         e = self._eval(Yin, pvec)
-        S = _sensitivities(e["AB"] if K > 1 else np.zeros((M, 0, nx, nx + m)), nx, m)
+        AB = np.ascontiguousarray(e["AB"]) if K > 1 else np.zeros((M, 0, nx, nx + m))
         n = K * m
         fs = np.float64(pvec[self.i_fscale])  # numpy division: f_scale 0 gives inf, as in single mode
         ny = self.ny
@@ -316,15 +422,21 @@ class StageDerivatives:
             rows = np.concatenate([e["JrL"], e["JcL"], e["JhL"], e["g_frest"][:, None, :]], axis=1)
         nr, ng, nh = r.shape[1], P.n_g, P.n_h
         w_r = np.sqrt(1.0 / fs)  # J_r of f = |r|^2 / f_scale
+        f = (np.einsum("ij,ij->i", r, r) + e["f_rest"]) / fs
+        out = {"f": f, "g": g, "h": e["hL"], "AB": AB, "Jy": rows, "w_r": np.full(M, w_r)}
+        if not dense:
+            W = np.zeros((M, rows.shape[1]))
+            W[:, :nr] = (2.0 / fs) * r  # the residual rows come first, in r's order
+            W[:, -1] = 1.0 / fs  # f_rest's gradient row
+            grad = np.empty((M, n))
+            adjoint_rows(AB, rows, self._rf_order, self._rf_ptr, W, nx, m, K, grad)
+            out["grad_f"] = grad
+            return out
+        S = _sensitivities(AB, nx, m)
         Jr, Jg, Jh, gfr = np.empty((M, nr, n)), np.empty((M, ng, n)), np.empty((M, nh, n)), np.empty((M, 1, n))
         _project(S, rows, self._row_stage, self._row_dest, self._row_block, w_r, Jr, Jg, Jh, gfr)
-        f = (np.einsum("ij,ij->i", r, r) + e["f_rest"]) / fs
-        grad = (2.0 * (r[:, None, :] @ Jr)[:, 0] / w_r + gfr[:, 0]) / fs
-        # the stage form of the same Jacobians (the neurodynamic model's projection in stage form,
-        # neuroplan.solvers.stageqp): A_k, B_k, every row in its stage's variables, J_r's scale
-        AB = np.ascontiguousarray(e["AB"]) if K > 1 else np.zeros((M, 0, nx, nx + m))
-        return {"f": f, "grad_f": grad, "J_r": Jr, "g": g, "J_g": Jg, "h": e["hL"], "J_h": Jh,
-                "AB": AB, "Jy": rows, "w_r": np.full(M, w_r)}
+        out.update({"grad_f": (2.0 * (r[:, None, :] @ Jr)[:, 0] / w_r + gfr[:, 0]) / fs, "J_r": Jr, "J_g": Jg, "J_h": Jh})
+        return out
 
     def hessian(self, X: np.ndarray, pvec: np.ndarray, W: np.ndarray, Vh: np.ndarray) -> np.ndarray:
         """As :meth:`HorizonProblem.hessian`: the Hessian of f + w.g + v.h, (M, n, n)."""

@@ -173,6 +173,9 @@ class NeurodynamicModel:
         # horizons): neuro.projection auto | dense | stages, auto = stages from K = neuro.stages_from_K
         self.projection = str(cfg.get("projection", "auto"))
         self.stages_from_K = int(cfg.get("stages_from_K", 30))
+        self.stage_form = (self.metric == "gauss_newton" and getattr(problem, "derivatives", "") == "stages"
+                           and (self.projection == "stages"
+                                or (self.projection == "auto" and problem.K >= self.stages_from_K)))
         self._stage_maps = None
         # upper limit of rho while a run settles (CNO's polish: run(settle=True)); cno.polish_rho_max
         self.settle_rho_max = max(float(cfg.get("settle_rho_max", self.rho_max)), self.rho_max)
@@ -187,12 +190,12 @@ class NeurodynamicModel:
         else:
             self._viol_scale = self._comp_scale = 1.0
         kernels.warm_up()
-        if self.projection == "stages" or (self.projection == "auto" and problem.K >= self.stages_from_K):
+        if self.stage_form:
             stageqp.warm_up()
 
     # ------------------------------------------------------------------ pieces
     def _derivs(self, X, pvec):
-        d = self.problem.derivs(X, pvec)
+        d = self.problem.derivs(X, pvec, dense=False) if self.stage_form else self.problem.derivs(X, pvec)
         if self.margin:
             d["g"] = d["g"] + self.margin
         return d
@@ -219,47 +222,56 @@ class NeurodynamicModel:
         Jr = d["J_r"]
         return 2.0 * (Jr.transpose(0, 2, 1) @ Jr)
 
-    def _stage_projection(self, d) -> bool:
-        """Whether this step's projection runs in stage form (``neuro.projection``): the
-        Gauss-Newton metric, derivatives that carry the stage form, and finite data (the dense
-        kernel's rules for inf and NaN stay the reference)."""
-        if self.metric != "gauss_newton" or "Jy" not in d or self.projection == "dense":
-            return False
-        if self.projection == "auto" and self.problem.K < self.stages_from_K:
-            return False
-        return bool(np.isfinite(d["Jy"]).all() and np.isfinite(d["AB"]).all() and np.isfinite(d["J_r"]).all()
-                    and np.isfinite(d["J_g"]).all() and np.isfinite(d["J_h"]).all() and np.isfinite(d["grad_f"]).all())
+    def _maps(self):
+        """The row groups of the stage-form kernels (stageqp.stage_rows), and the rows' blocks and destinations."""
+        if self._stage_maps is None:
+            SD = self.problem.stagewise_derivatives()
+            self._stage_maps = (stageqp.stage_rows(SD._row_stage, SD._row_block, self.problem.K), SD._row_block,
+                                SD._row_dest)
+        return self._stage_maps
+
+    def kkt(self, d, X, lam, mu):
+        """:func:`kkt_parts` of derivatives ``d``, dense or (stage form alone) by an adjoint sweep."""
+        if "J_g" in d:
+            return kkt_parts(d, X, lam, mu)
+        G, block, dest = self._maps()
+        M = X.shape[0]
+        nat, viol, comp = np.empty(M), np.empty(M), np.empty(M)
+        c = np.ascontiguousarray
+        stageqp.kkt_parts_stages(c(d["grad_f"], dtype=float), c(d["AB"]), c(d["Jy"]), *G["gh"], block, dest,
+                                 c(d["g"], dtype=float), c(d["h"], dtype=float), c(X, dtype=float), c(lam, dtype=float),
+                                 c(mu, dtype=float), nat, viol, comp)
+        return nat, viol, comp
 
     def _step_stages(self, X, d, lam, mu, nu, rho, sets):
-        """:meth:`step` with the projection in stage form (neuroplan.solvers.stageqp)."""
+        """:meth:`step` in stage form (neuroplan.solvers.stageqp): the same projection, O(K)."""
         P = self.problem
         M, n = X.shape
-        if self._stage_maps is None:
-            SD = P.stagewise_derivatives()
-            self._stage_maps = stageqp.stage_rows(SD._row_stage, SD._row_block, P.K) + (SD._row_block, SD._row_dest)
-        order, ptr, gorder, gptr, block, dest = self._stage_maps
+        G, block, dest = self._maps()
         c_ = np.ascontiguousarray
-        Jg, Jh = c_(d["J_g"]), c_(d["J_h"])
+        AB, Jy, w_r = c_(d["AB"]), c_(d["Jy"]), c_(d["w_r"])
         g, h = c_(d["g"]), c_(d["h"])
         lam, mu, rho = c_(lam), c_(mu), c_(rho)
+        ny = Jy.shape[2]
         c, grad, shift, lmw = np.empty((M, n)), np.empty((M, n)), np.empty((M, P.n_g)), np.empty(M)
-        stageqp.qp_setup_stages(c_(d["grad_f"]), c_(d["J_r"]), Jg, g, Jh, h, lam, mu, rho, nu + self.reg, 2.0,
-                                c, grad, shift, lmw)
+        Q = np.empty((M, P.K, ny, ny))
+        stageqp.qp_setup_stages(c_(d["grad_f"]), AB, Jy, *G["all"], *G["g"], *G["h"], block, dest, w_r, g, h, lam, mu,
+                                rho, nu + self.reg, 2.0, c, grad, shift, lmw, Q)
         s = np.zeros((M, n))
         dm = np.zeros(M)
         iters = np.zeros(M, np.int64)
         settled = np.zeros(M, bool)
-        stageqp.box_qp_stages(c_(d["AB"]), c_(d["Jy"]), order, ptr, gorder, gptr, block, dest, c_(d["w_r"]), 2.0, lmw,
-                              c, shift, rho, -1.0 - X, 1.0 - X, sets, self.qp_iters, s, dm, iters, settled)
+        stageqp.box_qp_stages(AB, Jy, *G["all"], *G["g"], block, dest, w_r, 2.0, lmw, Q, c, shift, rho, -1.0 - X,
+                              1.0 - X, sets, self.qp_iters, s, dm, iters, settled)
         lam_p, mu_p = np.empty_like(lam), np.empty_like(mu)
-        kernels.qp_multipliers(Jg, g, Jh, h, lam, mu, rho, s, lam_p, mu_p)
+        stageqp.qp_multipliers_stages(AB, Jy, *G["gh"], block, dest, g, h, lam, mu, rho, s, lam_p, mu_p)
         return s, lam_p, mu_p, dm, grad
 
     def step(self, X, d, lam, mu, nu, rho, pvec, sets):
         """The projection s (M, n), the implied multipliers lam^+, mu^+, the model decrease
         m(s) - m(0) and the gradient of L_rho, for models at X with derivatives d.
         ``sets`` (M, n_g + 2n) bool: the active sets to start from, updated in place."""
-        if self._stage_projection(d):
+        if "J_g" not in d:  # the stage form alone (stage_form)
             return self._step_stages(X, d, lam, mu, nu, rho, sets)
         P = self.problem
         M, n = X.shape
@@ -328,7 +340,7 @@ class NeurodynamicModel:
                 sel = np.isin(ida, idx, assume_unique=True)
                 da, ida = {k: v[sel] for k, v in da.items()}, idx
             dsub = da
-            nat, viol, comp = kkt_parts(dsub, X[idx], lam[idx], mu[idx])
+            nat, viol, comp = self.kkt(dsub, X[idx], lam[idx], mu[idx])
             # residual of problem (2) with g <= -margin: the violation must be within the margin
             # (so that g <= 0 holds exactly) and the complementarity within tol - margin
             res[idx] = np.maximum(np.maximum(nat, viol * self._viol_scale), comp * self._comp_scale)

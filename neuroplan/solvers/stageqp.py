@@ -34,73 +34,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ..problems.structured import _adjoint, _forward, row_groups
+
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-
-
-@_jit
-def _forward(AB, Jy, order, ptr, d, nx, m, K, vals, dz, y):
-    """vals[r] = Jy[r] . dy_k for every row r of stage k (rows ``order[ptr[k]:ptr[k+1]]``), with
-    dy_k = (dz_k, d_k, d_{k-1}), dz_0 = 0, d_{-1} = 0, dz_{k+1} = A_k dz_k + B_k d_k."""
-    ny = nx + 2 * m
-    for i in range(nx):
-        dz[i] = 0.0
-    for k in range(K):
-        for i in range(nx):
-            y[i] = dz[i]
-        for j in range(m):
-            y[nx + j] = d[k * m + j]
-            y[nx + m + j] = d[(k - 1) * m + j] if k > 0 else 0.0
-        for p in range(ptr[k], ptr[k + 1]):
-            r = order[p]
-            v = 0.0
-            for i in range(ny):
-                v += Jy[r, i] * y[i]
-            vals[r] = v
-        if k < K - 1:
-            for i in range(nx):
-                v = 0.0
-                for j in range(nx):
-                    v += AB[k, i, j] * y[j]
-                for j in range(m):
-                    v += AB[k, i, nx + j] * y[nx + j]
-                dz[i] = v
-
-
-@_jit
-def _adjoint(AB, Jy, order, ptr, wrow, nx, m, K, out, mu, tmp, gy):
-    """out = sum_r wrow[r] Jy[r] Y_k (the transposed product J^T wrow), by the backward sweep
-    mu_k = gy_k,z + A_k^T mu_{k+1}: out[d_k] = gy_k,x + B_k^T mu_{k+1} + gy_{k+1},prev."""
-    ny = nx + 2 * m
-    for a in range(K * m):
-        out[a] = 0.0
-    for i in range(nx):
-        mu[i] = 0.0
-    for k in range(K - 1, -1, -1):
-        for i in range(ny):
-            gy[i] = 0.0
-        for p in range(ptr[k], ptr[k + 1]):
-            r = order[p]
-            w = wrow[r]
-            if w != 0.0:
-                for i in range(ny):
-                    gy[i] += w * Jy[r, i]
-        for j in range(m):
-            v = gy[nx + j]
-            if k < K - 1:
-                for i in range(nx):
-                    v += AB[k, i, nx + j] * mu[i]
-            out[k * m + j] += v
-            if k > 0:
-                out[(k - 1) * m + j] += gy[nx + m + j]
-        if k > 0:
-            for i in range(nx):
-                v = gy[i]
-                if k < K - 1:
-                    for j in range(nx):
-                        v += AB[k, j, i] * mu[j]
-                tmp[i] = v
-            for i in range(nx):
-                mu[i] = tmp[i]
 
 
 @_jit
@@ -291,14 +227,17 @@ def _riccati(AB, Jy, Qres, gorder, gptr, act_row, r, w, gr, d, isfree, nx, m, K,
 
 
 @_jit
-def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, c, shift, rho, lo, hi, sets,
+def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, Qall, c, shift, rho, lo, hi, sets,
                   max_iter, s_out, dm_out, iters_out, settled_out):
     """:func:`neuroplan.solvers.kernels.box_qp` for B = gn J_r^T J_r + rho J_h^T J_h + lmw I in stage
     form, in place (same arguments after the stage data; see the module docstring).
 
     AB (M, K-1, nx, nx+m): A_k, B_k; Jy (M, R, ny): the rows in stage variables (J_r's scaled
     by w_r (M,)), ``block`` 0 (J_r), 1 (J_g), 2 (J_h), other (ignored); ``dest`` a J_g row's row
-    of g; ``order``/``ptr`` the rows of blocks 0-2 by stage, ``gorder``/``gptr`` those of J_g."""
+    of g; ``order``/``ptr`` the rows of blocks 0-2 by stage, ``gorder``/``gptr`` those of J_g;
+    Qall (M, K, ny, ny) the stages' fixed weights from :func:`qp_setup_stages`. A model whose data
+    are not all finite returns s = 0 (dm 0, not settled): it stays put, and the model's
+    divergence check judges its state."""
     M, n = c.shape
     ng = shift.shape[1]
     R = Jy.shape[1]
@@ -321,7 +260,6 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, c
     free = np.empty(n, np.int64)
     vals = np.zeros(R)
     wrow = np.zeros(R)
-    Qres = np.empty((K, ny, ny))
     dz = np.empty(nx)
     yv = np.empty(ny)
     mu = np.empty(nx)
@@ -350,21 +288,35 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, c
         wr2 = gn * w_r[k] * w_r[k]
         ABk = AB[k]
         Jyk = Jy[k]
-        # the stages' fixed weights: gn w_r^2 Jy'Jy of the residual rows, rho Jy'Jy of J_h's
+        Qres = Qall[k]
+        fin = np.isfinite(w) and np.isfinite(wr2)
+        for a in range(n):
+            if not (np.isfinite(c[k, a]) and np.isfinite(lo[k, a]) and np.isfinite(hi[k, a])):
+                fin = False
+        for i in range(ng):
+            if not np.isfinite(shift[k, i]):
+                fin = False
         for q in range(K):
             for i in range(ny):
                 for j in range(ny):
-                    Qres[q, i, j] = 0.0
-            for p in range(ptr[q], ptr[q + 1]):
-                row = order[p]
-                b = block[row]
-                if b == 0 or b == 2:
-                    wt = wr2 if b == 0 else r
-                    for i in range(ny):
-                        ji = wt * Jyk[row, i]
-                        if ji != 0.0:
-                            for j in range(ny):
-                                Qres[q, i, j] += ji * Jyk[row, j]
+                    if not np.isfinite(Qres[q, i, j]):
+                        fin = False
+        for p in range(ptr[K]):
+            for i in range(ny):
+                if not np.isfinite(Jyk[order[p], i]):
+                    fin = False
+        for q in range(K - 1):
+            for i in range(nx):
+                for j in range(nxi):
+                    if not np.isfinite(ABk[q, i, j]):
+                        fin = False
+        if not fin:
+            for a in range(n):
+                s_out[k, a] = 0.0
+            dm_out[k] = 0.0
+            iters_out[k] = 0
+            settled_out[k] = False
+            continue
         for a in range(n):
             s[a] = 0.0
             Bs[a] = 0.0
@@ -537,78 +489,258 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, c
 
 
 @_jit
-def qp_setup_stages(grad_f, Jr, Jg, g, Jh, h, lam, mu, rho, lm, gn, c, grad, shift, lmw):
-    """:func:`neuroplan.solvers.kernels.qp_setup` without forming B: c, grad and shift as there, and
-    the Levenberg-Marquardt weight lmw = lm x the largest diagonal entry of
-    gn J_r^T J_r + rho J_h^T J_h + rho J_A^T J_A (A = {lam + rho g > 0}) from the columns' sums of squares."""
+def _stage_weights(Jyk, order, ptr, block, wr2, r, nx, m, K, Q):
+    """Q[k] = wr2 Jy'Jy of stage k's residual rows + r Jy'Jy of its J_h rows (ny x ny)."""
+    ny = nx + 2 * m
+    for q in range(K):
+        for i in range(ny):
+            for j in range(ny):
+                Q[q, i, j] = 0.0
+        for p in range(ptr[q], ptr[q + 1]):
+            row = order[p]
+            b = block[row]
+            if b == 0 or b == 2:
+                wt = wr2 if b == 0 else r
+                for i in range(ny):
+                    ji = wt * Jyk[row, i]
+                    if ji != 0.0:
+                        for j in range(ny):
+                            Q[q, i, j] += ji * Jyk[row, j]
+
+
+@_jit
+def qp_setup_stages(grad_f, AB, Jy, order, ptr, gorder, gptr, horder, hptr, block, dest, w_r, g, h, lam, mu, rho, lm,
+                    gn, c, grad, shift, lmw, Qall):
+    """:func:`neuroplan.solvers.kernels.qp_setup` in stage form, without J_r, J_g, J_h or B:
+    c = grad f + J_h^T (mu + rho h), grad = c + J_g^T (lam + rho g)^+ (adjoint sweeps), shift =
+    lam / rho + g, the stages' fixed weights Qall (gn w_r^2 Jy'Jy of the residual rows + rho Jy'Jy
+    of J_h's) and the Levenberg-Marquardt weight lmw = lm x the largest diagonal entry of
+    gn J_r^T J_r + rho J_h^T J_h + rho J_A^T J_A (A = {lam + rho g > 0}), exact, by the backward
+    recursion L_k = Q_k,zz + A_k^T L_{k+1} A_k: input j of stage k moves y_k by e_xj, y_{k+1} by
+    (B_k e_j, 0, e_j) and the later states by their transition, so its diagonal entry is
+    Q_k[xj, xj] + b'L_{k+1} b + 2 b'Q_{k+1}[z, pj] + Q_{k+1}[pj, pj], b = B_k e_j."""
     M, n = grad_f.shape
     ng = g.shape[1]
-    nh = h.shape[1]
-    nr = Jr.shape[1]
-    diag = np.empty(n)
+    R = Jy.shape[1]
+    ny = Jy.shape[2]
+    K = ptr.shape[0] - 1
+    m = n // K
+    nx = ny - 2 * m
+    W = np.zeros(R)
+    out = np.empty(n)
+    mu_ = np.empty(nx)
+    tmp = np.empty(nx)
+    gy = np.empty(ny)
+    Lk = np.zeros((nx, nx))
+    Ln = np.empty((nx, nx))
+    LA = np.empty((nx, nx))
+    Q = np.empty((ny, ny))
+    Qn = np.empty((ny, ny))
     for k in range(M):
         r = rho[k]
+        ABk = AB[k]
+        Jyk = Jy[k]
+        # c = grad f + J_h^T (mu + rho h)
+        for p in range(hptr[K]):
+            row = horder[p]
+            q = dest[row]
+            W[row] = mu[k, q] + r * h[k, q]
+        _adjoint(ABk, Jyk, horder, hptr, W, nx, m, K, out, mu_, tmp, gy)
         for a in range(n):
-            c[k, a] = grad_f[k, a]
-            diag[a] = 0.0
-        for q in range(nr):
-            for a in range(n):
-                diag[a] += Jr[k, q, a] * Jr[k, q, a]
+            c[k, a] = grad_f[k, a] + out[a]
+        # grad = c + J_g^T (lam + rho g)^+
+        for p in range(gptr[K]):
+            row = gorder[p]
+            q = dest[row]
+            v = lam[k, q] + r * g[k, q]
+            W[row] = v if v > 0.0 else (v if v != v else 0.0)
+        _adjoint(ABk, Jyk, gorder, gptr, W, nx, m, K, out, mu_, tmp, gy)
         for a in range(n):
-            diag[a] *= gn
-        for q in range(nh):
-            wq = mu[k, q] + r * h[k, q]
-            for a in range(n):
-                ja = Jh[k, q, a]
-                c[k, a] += wq * ja
-                diag[a] += r * ja * ja
-        for a in range(n):
-            grad[k, a] = c[k, a]
+            grad[k, a] = c[k, a] + out[a]
         for i in range(ng):
             shift[k, i] = lam[k, i] / r + g[k, i]
-            ai = lam[k, i] + r * g[k, i]
-            if ai > 0.0:
-                for a in range(n):
-                    ja = Jg[k, i, a]
-                    grad[k, a] += ai * ja
-                    diag[a] += r * ja * ja
+        wr2 = gn * w_r[k] * w_r[k]
+        _stage_weights(Jyk, order, ptr, block, wr2, r, nx, m, K, Qall[k])
+        # the largest diagonal entry, backward over the stages (Qn: stage k+1's weight with its active rows)
         scale = 1e-12
-        for a in range(n):
-            if diag[a] > scale:
-                scale = diag[a]
+        for i in range(nx):
+            for j in range(nx):
+                Lk[i, j] = 0.0
+        for q in range(K - 1, -1, -1):
+            for i in range(ny):
+                for j in range(ny):
+                    Q[i, j] = Qall[k, q, i, j]
+            for p in range(gptr[q], gptr[q + 1]):
+                row = gorder[p]
+                qq = dest[row]
+                if lam[k, qq] + r * g[k, qq] > 0.0:
+                    for i in range(ny):
+                        ji = r * Jyk[row, i]
+                        if ji != 0.0:
+                            for j in range(ny):
+                                Q[i, j] += ji * Jyk[row, j]
+            for j in range(m):
+                e = Q[nx + j, nx + j]
+                if q < K - 1:  # Lk = L_{q+1}, Qn = Q_{q+1}
+                    v = 0.0
+                    for i in range(nx):
+                        bi = ABk[q, i, nx + j]
+                        w2 = 0.0
+                        for l in range(nx):
+                            w2 += Lk[i, l] * ABk[q, l, nx + j]
+                        v += bi * w2
+                        v += 2.0 * bi * Qn[i, nx + m + j]
+                    e += v + Qn[nx + m + j, nx + m + j]
+                if e > scale:
+                    scale = e
+                elif e != e:
+                    scale = e
+            # L_q = Q_q,zz + A_q^T L_{q+1} A_q
+            if q < K - 1:
+                for i in range(nx):
+                    for j in range(nx):
+                        v = 0.0
+                        for l in range(nx):
+                            v += Lk[i, l] * ABk[q, l, j]
+                        LA[i, j] = v
+                for i in range(nx):
+                    for j in range(nx):
+                        v = Q[i, j]
+                        for l in range(nx):
+                            v += ABk[q, l, i] * LA[l, j]
+                        Ln[i, j] = v
+            else:
+                for i in range(nx):
+                    for j in range(nx):
+                        Ln[i, j] = Q[i, j]
+            for i in range(nx):
+                for j in range(nx):
+                    Lk[i, j] = Ln[i, j]
+            for i in range(ny):
+                for j in range(ny):
+                    Qn[i, j] = Q[i, j]
         lmw[k] = lm[k] * scale
 
 
-def stage_rows(row_stage: np.ndarray, row_block: np.ndarray, K: int):
-    """(order, ptr, gorder, gptr): the rows of blocks 0-2 (J_r, J_g, J_h) and of block 1 alone,
-    grouped by stage (stable), with their stage offsets."""
-    sel = np.flatnonzero(row_block <= 2)
-    order = sel[np.argsort(row_stage[sel], kind="stable")].astype(np.int64)
-    ptr = np.searchsorted(row_stage[order], np.arange(K + 1)).astype(np.int64)
-    gsel = np.flatnonzero(row_block == 1)
-    gorder = gsel[np.argsort(row_stage[gsel], kind="stable")].astype(np.int64)
-    gptr = np.searchsorted(row_stage[gorder], np.arange(K + 1)).astype(np.int64)
-    return order, ptr, gorder, gptr
+@_jit
+def qp_multipliers_stages(AB, Jy, ghorder, ghptr, block, dest, g, h, lam, mu, rho, s, lam_p, mu_p):
+    """:func:`neuroplan.solvers.kernels.qp_multipliers` in stage form: lam^+ = (lam + rho (g + J_g s))^+,
+    mu^+ = mu + rho (h + J_h s), J_g s and J_h s by one forward sweep."""
+    M, n = s.shape
+    R = Jy.shape[1]
+    ny = Jy.shape[2]
+    K = ghptr.shape[0] - 1
+    m = n // K
+    nx = ny - 2 * m
+    vals = np.zeros(R)
+    dz = np.empty(nx)
+    y = np.empty(ny)
+    for k in range(M):
+        r = rho[k]
+        _forward(AB[k], Jy[k], ghorder, ghptr, s[k], nx, m, K, vals, dz, y)
+        for p in range(ghptr[K]):
+            row = ghorder[p]
+            q = dest[row]
+            if block[row] == 1:
+                lam_p[k, q] = max(lam[k, q] + r * (g[k, q] + vals[row]), 0.0)
+            else:
+                mu_p[k, q] = mu[k, q] + r * (h[k, q] + vals[row])
+
+
+@_jit
+def kkt_parts_stages(grad_f, AB, Jy, ghorder, ghptr, block, dest, g, h, X, lam, mu, nat, viol, comp):
+    """:func:`neuroplan.solvers.kernels.kkt_parts` in stage form (grad L = grad f + J_g^T lam + J_h^T mu
+    by one adjoint sweep); a model whose stage data are not all finite gets a NaN natural residual
+    (the dense kernel's rule: NaN anywhere in a model's data gives NaN)."""
+    M, n = X.shape
+    ng = g.shape[1]
+    nh = h.shape[1]
+    R = Jy.shape[1]
+    ny = Jy.shape[2]
+    K = ghptr.shape[0] - 1
+    m = n // K
+    nx = ny - 2 * m
+    W = np.zeros(R)
+    gl = np.empty(n)
+    mu_ = np.empty(nx)
+    tmp = np.empty(nx)
+    gy = np.empty(ny)
+    for k in range(M):
+        bad = False
+        for p in range(ghptr[K]):
+            row = ghorder[p]
+            q = dest[row]
+            W[row] = lam[k, q] if block[row] == 1 else mu[k, q]
+            for i in range(ny):
+                if not np.isfinite(Jy[k, row, i]):
+                    bad = True
+        for q in range(K - 1):
+            for i in range(nx):
+                for j in range(nx + m):
+                    if not np.isfinite(AB[k, q, i, j]):
+                        bad = True
+        _adjoint(AB[k], Jy[k], ghorder, ghptr, W, nx, m, K, gl, mu_, tmp, gy)
+        v = 0.0
+        for a in range(n):
+            yv = X[k, a] - (grad_f[k, a] + gl[a])
+            yv = min(max(yv, -1.0), 1.0)
+            e = abs(X[k, a] - yv)
+            if e != e:
+                bad = True
+            elif e > v:
+                v = e
+        nat[k] = np.nan if bad else v
+        bad = False
+        v = 0.0
+        w = 0.0
+        for i in range(ng):
+            gi = g[k, i]
+            ci = abs(min(lam[k, i], -gi))
+            if gi != gi or ci != ci:
+                bad = True
+            else:
+                if gi > v:
+                    v = gi
+                if ci > w:
+                    w = ci
+        for q in range(nh):
+            e = abs(h[k, q])
+            if e != e:
+                bad = True
+            elif e > v:
+                v = e
+        viol[k] = np.nan if bad else v
+        comp[k] = np.nan if bad else w
+
+
+def stage_rows(row_stage: np.ndarray, row_block: np.ndarray, K: int) -> dict:
+    """The row groups the stage-form kernels sweep, each (order, ptr) grouped by stage (stable):
+    "all" (J_r, J_g, J_h: blocks 0-2), "g" (J_g), "h" (J_h), "gh" (J_g and J_h)."""
+    return {"all": row_groups(row_stage, row_block, K, (0, 1, 2)), "g": row_groups(row_stage, row_block, K, (1,)),
+            "h": row_groups(row_stage, row_block, K, (2,)), "gh": row_groups(row_stage, row_block, K, (1, 2))}
 
 
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels before any clock starts."""
-    K, m, nx, ng = 2, 1, 1, 1
+    K, m, nx, ng, nh = 2, 1, 1, 1, 1
     ny, n = nx + 2 * m, K * m
     block = np.array([0, 0, 1, 2], np.int64)
     stage = np.array([0, 1, 1, 1], np.int64)
     dest = np.array([0, 1, 0, 0], np.int64)
-    order, ptr, gorder, gptr = stage_rows(stage, block, K)
+    G = stage_rows(stage, block, K)
     M = 1
     z = np.zeros((M, n))
-    Jr, Jg, Jh = np.ones((M, 2, n)), np.ones((M, ng, n)), np.ones((M, 1, n))
-    lmw = np.ones(M)
-    qp_setup_stages(z, Jr, Jg, np.zeros((M, ng)), Jh, np.zeros((M, 1)), np.zeros((M, ng)), np.zeros((M, 1)), np.ones(M),
-                    np.ones(M), 2.0, z.copy(), z.copy(), np.zeros((M, ng)), lmw)
-    box_qp_stages(np.ones((M, K - 1, nx, nx + m)), np.ones((M, 4, ny)), order, ptr, gorder, gptr, block, dest, np.ones(M),
-                  2.0, lmw, np.ones((M, n)), np.zeros((M, ng)), np.ones(M), -np.ones((M, n)), np.ones((M, n)),
-                  np.zeros((M, ng + 2 * n), np.bool_), 5, np.zeros((M, n)), np.zeros(M), np.zeros(M, np.int64),
+    AB, Jy = np.ones((M, K - 1, nx, nx + m)), np.ones((M, 4, ny))
+    one, lmw, Q = np.ones(M), np.ones(M), np.zeros((M, K, ny, ny))
+    g, h, lam, mu = np.zeros((M, ng)), np.zeros((M, nh)), np.zeros((M, ng)), np.zeros((M, nh))
+    c, shift = z.copy(), np.zeros((M, ng))
+    qp_setup_stages(z, AB, Jy, *G["all"], *G["g"], *G["h"], block, dest, one, g, h, lam, mu, one, one, 2.0, c, z.copy(),
+                    shift, lmw, Q)
+    box_qp_stages(AB, Jy, *G["all"], *G["g"], block, dest, one, 2.0, lmw, Q, c, shift, one, -np.ones((M, n)),
+                  np.ones((M, n)), np.zeros((M, ng + 2 * n), np.bool_), 5, z.copy(), np.zeros(M), np.zeros(M, np.int64),
                   np.zeros(M, np.bool_))
+    qp_multipliers_stages(AB, Jy, *G["gh"], block, dest, g, h, lam, mu, one, z, lam.copy(), mu.copy())
+    kkt_parts_stages(z, AB, Jy, *G["gh"], block, dest, g, h, z, lam, mu, np.zeros(M), np.zeros(M), np.zeros(M))
 
 
-__all__ = ["box_qp_stages", "qp_setup_stages", "stage_rows", "warm_up"]
+__all__ = ["box_qp_stages", "kkt_parts_stages", "qp_multipliers_stages", "qp_setup_stages", "stage_rows", "warm_up"]
