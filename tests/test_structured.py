@@ -16,6 +16,7 @@ from neuroplan.bench import bank as B
 from neuroplan.bench import harness as H
 from neuroplan.config import vehicle_from_resolved
 from neuroplan.problems.codegen import _source
+from neuroplan.problems.structured import _project, _sensitivities
 from neuroplan.vehicles import make_vehicle
 
 BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
@@ -49,16 +50,21 @@ def _agree(P, pvec, rng, M=3):
     X = rng.uniform(-1, 1, (M, P.n))
     a, b = P.derivs(X, pvec, mode="single"), P.derivs(X, pvec, mode="stages")
     c = P.derivs(X, pvec, mode="stages", dense=False)  # the stage form alone (the neurodynamic model's, long K)
-    assert set(a) <= set(b) and set(b) - set(a) == {"AB", "Jy", "w_r"}
-    assert set(c) == set(b) - {"J_r", "J_g", "J_h"}
+    assert set(a) == set(b)
+    assert set(c) == set(b) - {"J_r", "J_g", "J_h"} | {"AB", "Jy", "w_r"}
     for k in a:
         assert a[k].shape == b[k].shape, k
         scale = max(float(np.abs(a[k]).max()) if a[k].size else 0.0, 1.0)
         np.testing.assert_allclose(b[k], a[k], rtol=0, atol=1e-12 * scale, err_msg=k)
         if k in c:  # f, g, h the same numbers; grad f by the adjoint sweep, to rounding
             np.testing.assert_allclose(c[k], a[k], rtol=0, atol=1e-12 * scale, err_msg=k)
-    for k in ("AB", "Jy", "w_r"):
-        np.testing.assert_array_equal(c[k], b[k])
+    # the stage form is the dense one's chain: J_r, J_g, J_h rebuilt from it are the dense ones
+    SD = P.stagewise_derivatives()
+    S = _sensitivities(c["AB"], SD.nx, SD.m)
+    out = [np.empty_like(b["J_r"]), np.empty_like(b["J_g"]), np.empty_like(b["J_h"]), np.empty((M, 1, P.n))]
+    _project(S, c["Jy"], SD._row_stage, SD._row_dest, SD._row_block, float(c["w_r"][0]), *out)
+    for k, v in zip(("J_r", "J_g", "J_h"), out[:3], strict=True):
+        np.testing.assert_array_equal(v, b[k])
     W = np.abs(rng.normal(size=(M, P.n_g)))
     Vh = rng.normal(size=(M, P.n_h))
     Ha, Hb = P.hessian(X, pvec, W, Vh, mode="single"), P.hessian(X, pvec, W, Vh, mode="stages")

@@ -396,11 +396,11 @@ class StageDerivatives:
         return e
 
     def derivs(self, X: np.ndarray, pvec: np.ndarray, dense: bool = True) -> dict:
-        """As :meth:`HorizonProblem.derivs` (the same numbers to rounding), with the stage form
-        of the Jacobians beside them: A_k, B_k ("AB", (M, K-1, nx, nx+m)), every row in its
-        stage's variables ("Jy", (M, R, ny): J_r's, J_g's, J_h's and f_rest's gradient, see
-        ``_row_block``) and J_r's scale ("w_r"). ``dense=False``: the stage form alone (no J_r,
-        J_g, J_h; the gradient of f by one adjoint sweep), O(K) instead of O(K^2)."""
+        """As :meth:`HorizonProblem.derivs` (the same numbers to rounding). ``dense=False``: the
+        stage form of the Jacobians in place of J_r, J_g, J_h, O(K) instead of O(K^2): A_k, B_k
+        ("AB", (M, K-1, nx, nx+m)), every row in its stage's variables ("Jy", (M, R, ny): J_r's,
+        J_g's, J_h's and f_rest's gradient, see ``_row_block``) and J_r's scale ("w_r"); the
+        gradient of f by one adjoint sweep."""
         P, K, m, nx = self.P, self.K, self.m, self.nx
         Yin, pvec = self._stages(X, pvec)
         M = Yin.shape[0]
@@ -423,8 +423,9 @@ class StageDerivatives:
         nr, ng, nh = r.shape[1], P.n_g, P.n_h
         w_r = np.sqrt(1.0 / fs)  # J_r of f = |r|^2 / f_scale
         f = (np.einsum("ij,ij->i", r, r) + e["f_rest"]) / fs
-        out = {"f": f, "g": g, "h": e["hL"], "AB": AB, "Jy": rows, "w_r": np.full(M, w_r)}
+        out = {"f": f, "g": g, "h": e["hL"]}
         if not dense:
+            out.update({"AB": AB, "Jy": rows, "w_r": np.full(M, w_r)})
             W = np.zeros((M, rows.shape[1]))
             W[:, :nr] = (2.0 / fs) * r  # the residual rows come first, in r's order
             W[:, -1] = 1.0 / fs  # f_rest's gradient row
