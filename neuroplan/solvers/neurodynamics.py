@@ -450,11 +450,11 @@ class NeurodynamicModel:
             if full.all():
                 da = dn
             else:
-                da = {}
+                # in place: dsub's arrays are this step's own (a fresh selection, or the last
+                # step's derivatives, referenced nowhere else)
+                da = dsub
                 for key, v in dn.items():
-                    w = np.array(dsub[key])
-                    w[full] = v[full]
-                    da[key] = w
+                    da[key][full] = v[full]
                 other = ~full & moved
                 if other.any():
                     dd = self._derivs(X[idx[other]], pvec)
