@@ -59,6 +59,58 @@ def _chol_solve(A, b, nF):
 
 
 @_jit
+def line_step(t, u_, ng, r, gd, dBd, tmax):
+    """The exact step along the projection's direction d (box_qp, and stageqp.box_qp_stages):
+    phi(t) = m(s + t d) is a convex piecewise quadratic on [0, tmax], phi'(t) = gd + t dBd +
+    rho sum_i [(t_i + t u_i)^+ - (t_i)^+] u_i with phi'(0) = gd < 0 (t the penalty rows' values
+    shift + J_g s, u = J_g d); its root by a safeguarded Newton iteration on the breakpoints,
+    keeping a bracket [t_lo, t_hi] with phi'(t_lo) <= 0 < phi'(t_hi). Returns t_lo."""
+    t_lo = 0.0
+    t_hi = tmax
+    tt = min(1.0, tmax)
+    for _n in range(100):
+        dp = gd + tt * dBd
+        dpp = dBd
+        for i in range(ng):
+            w = t[i] + tt * u_[i]
+            if w > 0.0:
+                dp += r * w * u_[i]
+                dpp += r * u_[i] * u_[i]
+            if t[i] > 0.0:
+                dp -= r * t[i] * u_[i]
+        if dp <= 0.0:
+            t_lo = tt
+            if tt >= tmax or dp >= -1e-14 * abs(gd):
+                break
+        else:
+            t_hi = tt
+        if t_hi - t_lo <= 1e-14 * t_hi:
+            break
+        tn = tt - dp / dpp if dpp > 0.0 else -1.0
+        if not (t_lo < tn < t_hi):
+            tn = 0.5 * (t_lo + t_hi) if t_hi < 1e299 else 2.0 * t_lo + 1.0
+        tt = tn
+    return t_lo
+
+
+@_jit
+def line_value(t, u_, ng, r, gd, dBd, tt, m_cur):
+    """m after the step tt along d, from its value m_cur before: phi(tt) - phi(0) = tt gd +
+    tt^2 dBd / 2 + rho/2 sum [((t + tt u)^+)^2 - (t^+)^2] (gd holds the penalty's slope
+    rho sum_{t > 0} t u, which the sum accounts for), exact for the piecewise quadratic."""
+    pen = 0.0
+    slope = 0.0
+    for i in range(ng):
+        w = t[i] + tt * u_[i]
+        if w > 0.0:
+            pen += w * w
+        if t[i] > 0.0:
+            pen -= t[i] * t[i]
+            slope += t[i] * u_[i]
+    return m_cur + tt * (gd - r * slope) + 0.5 * tt * tt * dBd + 0.5 * r * pen
+
+
+@_jit
 def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_out, settled_out):
     """The metric projection of every model, in place.
 
@@ -234,49 +286,11 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
                 for a in range(n):
                     v += Jg[k, i, a] * d[a]
                 u_[i] = v
-            # phi'(t) = gd + t dBd + rho sum_i [(t_i + t u_i)^+ - (t_i)^+] u_i, phi'(0) = gd < 0:
-            # bracket [t_lo, t_hi] with phi'(t_lo) <= 0 < phi'(t_hi)
-            t_lo = 0.0
-            t_hi = tmax
-            tt = min(1.0, tmax)
-            for _n in range(100):
-                dp = gd + tt * dBd
-                dpp = dBd
-                for i in range(ng):
-                    w = t[i] + tt * u_[i]
-                    if w > 0.0:
-                        dp += r * w * u_[i]
-                        dpp += r * u_[i] * u_[i]
-                    if t[i] > 0.0:
-                        dp -= r * t[i] * u_[i]
-                if dp <= 0.0:
-                    t_lo = tt
-                    if tt >= tmax or dp >= -1e-14 * abs(gd):
-                        break
-                else:
-                    t_hi = tt
-                if t_hi - t_lo <= 1e-14 * t_hi:
-                    break
-                tn = tt - dp / dpp if dpp > 0.0 else -1.0
-                if not (t_lo < tn < t_hi):
-                    tn = 0.5 * (t_lo + t_hi) if t_hi < 1e299 else 2.0 * t_lo + 1.0
-                tt = tn
-            tt = t_lo
+            tt = line_step(t, u_, ng, r, gd, dBd, tmax)
             for a in range(n):
                 v = s[a] + tt * d[a]
                 st[a] = min(max(v, lo[k, a]), hi[k, a])
-            # m along the line: phi(tt) - phi(0) = tt gd + tt^2 dBd / 2 + rho/2 sum [((t + tt u)^+)^2 - (t^+)^2]
-            # (gd holds the penalty's slope rho sum_{t > 0} t u, which pen accounts for)
-            pen = 0.0
-            slope = 0.0
-            for i in range(ng):
-                w = t[i] + tt * u_[i]
-                if w > 0.0:
-                    pen += w * w
-                if t[i] > 0.0:
-                    pen -= t[i] * t[i]
-                    slope += t[i] * u_[i]
-            m_new = m_cur + tt * (gd - r * slope) + 0.5 * tt * tt * dBd + 0.5 * r * pen
+            m_new = line_value(t, u_, ng, r, gd, dBd, tt, m_cur)
             if not m_new <= m_cur:
                 break
             for a in range(n):
@@ -370,6 +384,35 @@ def qp_multipliers(Jg, g, Jh, h, lam, mu, rho, s, lam_p, mu_p):
 
 
 @_jit
+def viol_comp(g, h, lam, k, viol, comp):
+    """Model k's violation max(max g^+, max |h|) and complementarity max |min(lam, -g)| into
+    viol[k], comp[k] (NaN where its g, h or lam hold a NaN)."""
+    ng = g.shape[1]
+    nh = h.shape[1]
+    bad = False
+    v = 0.0
+    w = 0.0
+    for i in range(ng):
+        gi = g[k, i]
+        ci = abs(min(lam[k, i], -gi))
+        if gi != gi or ci != ci:
+            bad = True
+        else:
+            if gi > v:
+                v = gi
+            if ci > w:
+                w = ci
+    for q in range(nh):
+        e = abs(h[k, q])
+        if e != e:
+            bad = True
+        elif e > v:
+            v = e
+    viol[k] = np.nan if bad else v
+    comp[k] = np.nan if bad else w
+
+
+@_jit
 def kkt_parts(grad_f, Jg, Jh, g, h, X, lam, mu, nat, viol, comp):
     """Per model: the natural residual ||x - P_Omega(x - grad_x L)||_inf of L = f + lam.g + mu.h
     (Omega = [-1, 1]^n), the violation max(max g^+, max |h|) and the complementarity
@@ -400,27 +443,7 @@ def kkt_parts(grad_f, Jg, Jh, g, h, X, lam, mu, nat, viol, comp):
             elif e > v:
                 v = e
         nat[k] = np.nan if bad else v
-        bad = False
-        v = 0.0
-        w = 0.0
-        for i in range(ng):
-            gi = g[k, i]
-            ci = abs(min(lam[k, i], -gi))
-            if gi != gi or ci != ci:
-                bad = True
-            else:
-                if gi > v:
-                    v = gi
-                if ci > w:
-                    w = ci
-        for q in range(nh):
-            e = abs(h[k, q])
-            if e != e:
-                bad = True
-            elif e > v:
-                v = e
-        viol[k] = np.nan if bad else v
-        comp[k] = np.nan if bad else w
+        viol_comp(g, h, lam, k, viol, comp)
 
 
 @_jit

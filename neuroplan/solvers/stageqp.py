@@ -35,6 +35,7 @@ import numba as nb
 import numpy as np
 
 from ..problems.structured import _adjoint, _forward, row_groups
+from .kernels import line_step, line_value, viol_comp
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 
@@ -423,45 +424,11 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, Q
             dBd = wr2 * qr + r * qh + w * dd2
             if not gd < 0.0:
                 break
-            t_lo = 0.0
-            t_hi = tmax
-            tt = min(1.0, tmax)
-            for _n in range(100):
-                dp = gd + tt * dBd
-                dpp = dBd
-                for i in range(ng):
-                    wv = t[i] + tt * u_[i]
-                    if wv > 0.0:
-                        dp += r * wv * u_[i]
-                        dpp += r * u_[i] * u_[i]
-                    if t[i] > 0.0:
-                        dp -= r * t[i] * u_[i]
-                if dp <= 0.0:
-                    t_lo = tt
-                    if tt >= tmax or dp >= -1e-14 * abs(gd):
-                        break
-                else:
-                    t_hi = tt
-                if t_hi - t_lo <= 1e-14 * t_hi:
-                    break
-                tn = tt - dp / dpp if dpp > 0.0 else -1.0
-                if not (t_lo < tn < t_hi):
-                    tn = 0.5 * (t_lo + t_hi) if t_hi < 1e299 else 2.0 * t_lo + 1.0
-                tt = tn
-            tt = t_lo
+            tt = line_step(t, u_, ng, r, gd, dBd, tmax)
             for a in range(n):
                 v = s[a] + tt * d[a]
                 st[a] = min(max(v, lo[k, a]), hi[k, a])
-            pen = 0.0
-            slope = 0.0
-            for i in range(ng):
-                wv = t[i] + tt * u_[i]
-                if wv > 0.0:
-                    pen += wv * wv
-                if t[i] > 0.0:
-                    pen -= t[i] * t[i]
-                    slope += t[i] * u_[i]
-            m_new = m_cur + tt * (gd - r * slope) + 0.5 * tt * tt * dBd + 0.5 * r * pen
+            m_new = line_value(t, u_, ng, r, gd, dBd, tt, m_cur)
             if not m_new <= m_cur:
                 break
             # B d (one adjoint sweep of the residual and h rows' values)
@@ -653,8 +620,6 @@ def kkt_parts_stages(grad_f, AB, Jy, ghorder, ghptr, block, dest, g, h, X, lam, 
     by one adjoint sweep); a model whose stage data are not all finite gets a NaN natural residual
     (the dense kernel's rule: NaN anywhere in a model's data gives NaN)."""
     M, n = X.shape
-    ng = g.shape[1]
-    nh = h.shape[1]
     R = Jy.shape[1]
     ny = Jy.shape[2]
     K = ghptr.shape[0] - 1
@@ -690,27 +655,7 @@ def kkt_parts_stages(grad_f, AB, Jy, ghorder, ghptr, block, dest, g, h, X, lam, 
             elif e > v:
                 v = e
         nat[k] = np.nan if bad else v
-        bad = False
-        v = 0.0
-        w = 0.0
-        for i in range(ng):
-            gi = g[k, i]
-            ci = abs(min(lam[k, i], -gi))
-            if gi != gi or ci != ci:
-                bad = True
-            else:
-                if gi > v:
-                    v = gi
-                if ci > w:
-                    w = ci
-        for q in range(nh):
-            e = abs(h[k, q])
-            if e != e:
-                bad = True
-            elif e > v:
-                v = e
-        viol[k] = np.nan if bad else v
-        comp[k] = np.nan if bad else w
+        viol_comp(g, h, lam, k, viol, comp)
 
 
 def stage_rows(row_stage: np.ndarray, row_block: np.ndarray, K: int) -> dict:
