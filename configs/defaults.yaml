@@ -58,7 +58,7 @@ neuro:
   dual_rate: 1.0               # dual layer rate relative to the primal layer (1: the multipliers of the linearised step)
   max_steps: 8                 # neuronal-time budget per run to equilibrium, in Euler steps (CNO then re-seeds; the best is polished)
   qp_iters: 50                 # semismooth-Newton passes of the metric projection per step (until its active set settles)
-  projection: auto             # the Gauss-Newton projection's linear algebra: dense (a Cholesky factor per pass, O(K^3)) | stages (a Riccati recursion, O(K)) | auto
+  projection: auto             # the Gauss-Newton projection's linear algebra: dense (a Cholesky factor per pass, O(K^3)) | stages (a Riccati recursion, O(K); only with metric gauss_newton and problem.derivatives stages, else dense) | auto
   stages_from_K: 30            # auto: stages from this horizon length K on (README: the crossover measured)
   max_halvings: 10             # step control: Euler step halvings before a model stays put
   nu_up: 4.0                   # Levenberg-Marquardt growth after a shortened step

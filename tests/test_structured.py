@@ -16,7 +16,7 @@ from neuroplan.bench import bank as B
 from neuroplan.bench import harness as H
 from neuroplan.config import vehicle_from_resolved
 from neuroplan.problems.codegen import _source
-from neuroplan.problems.structured import _project, _sensitivities
+from neuroplan.problems.structured import adjoint_rows, forward_rows, row_groups
 from neuroplan.vehicles import make_vehicle
 
 BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
@@ -58,13 +58,29 @@ def _agree(P, pvec, rng, M=3):
         np.testing.assert_allclose(b[k], a[k], rtol=0, atol=1e-12 * scale, err_msg=k)
         if k in c:  # f, g, h the same numbers; grad f by the adjoint sweep, to rounding
             np.testing.assert_allclose(c[k], a[k], rtol=0, atol=1e-12 * scale, err_msg=k)
-    # the stage form is the dense one's chain: J_r, J_g, J_h rebuilt from it are the dense ones
+    # the stage form's sweeps are the dense Jacobians' products: J d by the forward sweep and
+    # J^T w by the adjoint one, for every row (J_r's unscaled: w_r apart) at random d and w
     SD = P.stagewise_derivatives()
-    S = _sensitivities(c["AB"], SD.nx, SD.m)
-    out = [np.empty_like(b["J_r"]), np.empty_like(b["J_g"]), np.empty_like(b["J_h"]), np.empty((M, 1, P.n))]
-    _project(S, c["Jy"], SD._row_stage, SD._row_dest, SD._row_block, float(c["w_r"][0]), *out)
-    for k, v in zip(("J_r", "J_g", "J_h"), out[:3], strict=True):
-        np.testing.assert_array_equal(v, b[k])
+    J = np.concatenate([b["J_r"] / c["w_r"][:, None, None], b["J_g"], b["J_h"]], axis=1)
+    rows = []  # the stage rows of J's rows, in J's order (each block's rows by their destination)
+    for k in (0, 1, 2):
+        rk = np.flatnonzero(SD._row_block == k)
+        rk = rk[np.argsort(SD._row_dest[rk])]
+        assert np.array_equal(SD._row_dest[rk], np.arange(rk.size))
+        rows.append(rk)
+    rows = np.concatenate(rows)
+    order, ptr = row_groups(SD._row_stage, SD._row_block, P.K, (0, 1, 2))
+    D = rng.standard_normal((M, P.n))
+    vals = np.zeros((M, c["Jy"].shape[1]))
+    forward_rows(c["AB"], c["Jy"], order, ptr, D, SD.nx, SD.m, P.K, vals)
+    ref = np.einsum("mrn,mn->mr", J, D)
+    np.testing.assert_allclose(vals[:, rows], ref, rtol=0, atol=1e-11 * max(1.0, float(np.abs(ref).max())))
+    Wr = np.zeros((M, c["Jy"].shape[1]))
+    Wr[:, rows] = rng.standard_normal((M, rows.size))
+    out = np.empty((M, P.n))
+    adjoint_rows(c["AB"], c["Jy"], order, ptr, Wr, SD.nx, SD.m, P.K, out)
+    ref = np.einsum("mrn,mr->mn", J, Wr[:, rows])
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-11 * max(1.0, float(np.abs(ref).max())))
     W = np.abs(rng.normal(size=(M, P.n_g)))
     Vh = rng.normal(size=(M, P.n_h))
     Ha, Hb = P.hessian(X, pvec, W, Vh, mode="single"), P.hessian(X, pvec, W, Vh, mode="stages")

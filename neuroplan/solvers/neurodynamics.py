@@ -466,6 +466,8 @@ class NeurodynamicModel:
                 dfull[key][idx] = da[key]
             bad = ~(np.isfinite(dfull["f"]) & np.isfinite(dfull["grad_f"]).all(1) & np.isfinite(dfull["g"]).all(1)
                     & np.isfinite(dfull["h"]).all(1) & np.isfinite(X).all(1) & np.isfinite(lam).all(1))
+            if "Jy" in da:  # the stage form: a model with non-finite stage data stays put there, so it has diverged
+                bad[idx] |= ~(np.isfinite(da["Jy"]).all((1, 2)) & np.isfinite(da["AB"]).all((1, 2, 3)))
             if bad.any():
                 diverged |= bad
                 active &= ~bad

@@ -234,11 +234,12 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, Q
     form, in place (same arguments after the stage data; see the module docstring).
 
     AB (M, K-1, nx, nx+m): A_k, B_k; Jy (M, R, ny): the rows in stage variables (J_r's scaled
-    by w_r (M,)), ``block`` 0 (J_r), 1 (J_g), 2 (J_h), other (ignored); ``dest`` a J_g row's row
+    by w_r (M,)), ``block`` 0 (J_r), 1 (J_g), 2 (J_h) (``order`` must hold these blocks only: any
+    other row in it is taken for a J_g row; :func:`stage_rows`' "all"); ``dest`` a J_g row's row
     of g; ``order``/``ptr`` the rows of blocks 0-2 by stage, ``gorder``/``gptr`` those of J_g;
     Qall (M, K, ny, ny) the stages' fixed weights from :func:`qp_setup_stages`. A model whose data
-    are not all finite returns s = 0 (dm 0, not settled): it stays put, and the model's
-    divergence check judges its state."""
+    are not all finite returns s = 0 (dm 0, not settled): it stays put, and the neurodynamic
+    model marks it diverged (NeurodynamicModel.run)."""
     M, n = c.shape
     ng = shift.shape[1]
     R = Jy.shape[1]
@@ -618,7 +619,8 @@ def qp_multipliers_stages(AB, Jy, ghorder, ghptr, block, dest, g, h, lam, mu, rh
 def kkt_parts_stages(grad_f, AB, Jy, ghorder, ghptr, block, dest, g, h, X, lam, mu, nat, viol, comp):
     """:func:`neuroplan.solvers.kernels.kkt_parts` in stage form (grad L = grad f + J_g^T lam + J_h^T mu
     by one adjoint sweep); a model whose stage data are not all finite gets a NaN natural residual
-    (the dense kernel's rule: NaN anywhere in a model's data gives NaN)."""
+    (stricter than the dense kernel, whose Jacobians drop the columns the chain never uses: stage
+    0's state and previous input, A_0; as there, NaN in a model's data gives NaN)."""
     M, n = X.shape
     R = Jy.shape[1]
     ny = Jy.shape[2]
