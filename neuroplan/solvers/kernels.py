@@ -59,6 +59,75 @@ def _chol_solve(A, b, nF):
 
 
 @_jit
+def penalty_set(t, ng, sets_k, act):
+    """The projection's penalty set A = {t > 0} into act and sets_k[:ng]; True if it changed."""
+    changed = False
+    for i in range(ng):
+        ai = t[i] > 0.0
+        if ai != sets_k[i]:
+            changed = True
+        act[i] = ai
+        sets_k[i] = ai
+    return changed
+
+
+@_jit
+def bound_sets(s, gr, lo, hi, n, ng, sets_k, free):
+    """The projected gradient (stationarity over the box), the bound set W (epsilon-active bounds,
+    Bertsekas: no zigzag along the box) into sets_k[ng:] and the free variables into free:
+    (max |projected gradient|, max |gradient|, number free, whether W changed)."""
+    pg = 0.0
+    gmax = 0.0
+    nF = 0
+    changed = False
+    for a in range(n):
+        q = min(max(s[a] - gr[a], lo[a]), hi[a]) - s[a]
+        pg = max(pg, abs(q))
+        gmax = max(gmax, abs(gr[a]))
+    eps_w = min(1e-3, pg)
+    for a in range(n):
+        up = s[a] >= hi[a] - eps_w and gr[a] < 0.0
+        dn = s[a] <= lo[a] + eps_w and gr[a] > 0.0
+        if up != sets_k[ng + a] or dn != sets_k[ng + n + a]:
+            changed = True
+        sets_k[ng + a] = up
+        sets_k[ng + n + a] = dn
+        if not (up or dn):
+            free[nF] = a
+            nF += 1
+    return pg, gmax, nF, changed
+
+
+@_jit
+def drop_crossing(s, d, lo, hi, free, nF):
+    """Fix (d = 0) the free variables sitting on a bound that d would cross; the others stay in
+    free[:returned count]."""
+    nF2 = 0
+    for i in range(nF):
+        a = free[i]
+        if (d[a] > 0.0 and s[a] >= hi[a]) or (d[a] < 0.0 and s[a] <= lo[a]):
+            d[a] = 0.0
+        else:
+            free[nF2] = a
+            nF2 += 1
+    return nF2
+
+
+@_jit
+def step_limit(s, d, lo, hi, n):
+    """The largest t >= 0 with s + t d inside the box."""
+    tmax = 1e300
+    for a in range(n):
+        if d[a] > 0.0:
+            tmax = min(tmax, (hi[a] - s[a]) / d[a])
+        elif d[a] < 0.0:
+            tmax = min(tmax, (lo[a] - s[a]) / d[a])
+    if tmax < 0.0:
+        tmax = 0.0
+    return tmax
+
+
+@_jit
 def line_step(t, u_, ng, r, gd, dBd, tmax):
     """The exact step along the projection's direction d (box_qp, and stageqp.box_qp_stages):
     phi(t) = m(s + t d) is a convex piecewise quadratic on [0, tmax], phi'(t) = gd + t dBd +
@@ -169,13 +238,7 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
         while it < max_iter:
             it += 1
             # penalty set and gradient at s
-            changed = False
-            for i in range(ng):
-                ai = t[i] > 0.0
-                if ai != sets[k, i]:
-                    changed = True
-                act[i] = ai
-                sets[k, i] = ai
+            changed = penalty_set(t, ng, sets[k], act)
             for a in range(n):
                 gr[a] = c[k, a] + Bs[a]
             for i in range(ng):
@@ -184,24 +247,8 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
                     for a in range(n):
                         gr[a] += ri * Jg[k, i, a]
             # projected gradient (stationarity over the box) and the bound set W
-            pg = 0.0
-            gmax = 0.0
-            nF = 0
-            for a in range(n):
-                q = min(max(s[a] - gr[a], lo[k, a]), hi[k, a]) - s[a]
-                pg = max(pg, abs(q))
-                gmax = max(gmax, abs(gr[a]))
-            eps_w = min(1e-3, pg)  # epsilon-active bounds (Bertsekas): no zigzag along the box
-            for a in range(n):
-                up = s[a] >= hi[k, a] - eps_w and gr[a] < 0.0
-                dn = s[a] <= lo[k, a] + eps_w and gr[a] > 0.0
-                if up != sets[k, ng + a] or dn != sets[k, ng + n + a]:
-                    changed = True
-                sets[k, ng + a] = up
-                sets[k, ng + n + a] = dn
-                if not (up or dn):
-                    free[nF] = a
-                    nF += 1
+            pg, gmax, nF, moved = bound_sets(s, gr, lo[k], hi[k], n, ng, sets[k], free)
+            changed = changed or moved
             if (prev_full and not changed) or pg <= 1e-15 * (1.0 + gmax):
                 settled = True
                 break
@@ -246,14 +293,7 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
                     break
                 for i in range(nF):
                     d[free[i]] = rhs[i]
-                nF2 = 0
-                for i in range(nF):
-                    a = free[i]
-                    if (d[a] > 0.0 and s[a] >= hi[k, a]) or (d[a] < 0.0 and s[a] <= lo[k, a]):
-                        d[a] = 0.0
-                    else:
-                        free[nF2] = a
-                        nF2 += 1
+                nF2 = drop_crossing(s, d, lo[k], hi[k], free, nF)
                 if nF2 == nF:
                     break
                 nF = nF2
@@ -262,14 +302,7 @@ def box_qp(B, c, Jg, shift, rho, lo, hi, sets, max_iter, s_out, dm_out, iters_ou
             # exact line search along d inside the box: phi(t) = m(s + t d) is a convex
             # piecewise quadratic; its derivative is monotone, its root found by a
             # safeguarded Newton iteration on the breakpoints
-            tmax = 1e300
-            for a in range(n):
-                if d[a] > 0.0:
-                    tmax = min(tmax, (hi[k, a] - s[a]) / d[a])
-                elif d[a] < 0.0:
-                    tmax = min(tmax, (lo[k, a] - s[a]) / d[a])
-            if tmax < 0.0:
-                tmax = 0.0
+            tmax = step_limit(s, d, lo[k], hi[k], n)
             gd = 0.0
             dBd = 0.0
             for a in range(n):

@@ -35,7 +35,15 @@ import numba as nb
 import numpy as np
 
 from ..problems.structured import _adjoint, _forward, row_groups
-from .kernels import line_step, line_value, viol_comp
+from .kernels import (
+    bound_sets,
+    drop_crossing,
+    line_step,
+    line_value,
+    penalty_set,
+    step_limit,
+    viol_comp,
+)
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 
@@ -330,13 +338,7 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, Q
         prev_full = False
         while it < max_iter:
             it += 1
-            changed = False
-            for i in range(ng):
-                ai = t[i] > 0.0
-                if ai != sets[k, i]:
-                    changed = True
-                act[i] = ai
-                sets[k, i] = ai
+            changed = penalty_set(t, ng, sets[k], act)
             # gradient at s: c + B s + rho J_A^T t_A (one adjoint sweep)
             for p in range(gptr[K]):
                 row = gorder[p]
@@ -346,24 +348,8 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, Q
             _adjoint(ABk, Jyk, gorder, gptr, wrow, nx, m, K, gr, mu, tmp, gy)
             for a in range(n):
                 gr[a] += c[k, a] + Bs[a]
-            pg = 0.0
-            gmax = 0.0
-            nF = 0
-            for a in range(n):
-                q = min(max(s[a] - gr[a], lo[k, a]), hi[k, a]) - s[a]
-                pg = max(pg, abs(q))
-                gmax = max(gmax, abs(gr[a]))
-            eps_w = min(1e-3, pg)
-            for a in range(n):
-                up = s[a] >= hi[k, a] - eps_w and gr[a] < 0.0
-                dn = s[a] <= lo[k, a] + eps_w and gr[a] > 0.0
-                if up != sets[k, ng + a] or dn != sets[k, ng + n + a]:
-                    changed = True
-                sets[k, ng + a] = up
-                sets[k, ng + n + a] = dn
-                if not (up or dn):
-                    free[nF] = a
-                    nF += 1
+            pg, gmax, nF, moved = bound_sets(s, gr, lo[k], hi[k], n, ng, sets[k], free)
+            changed = changed or moved
             if (prev_full and not changed) or pg <= 1e-15 * (1.0 + gmax):
                 settled = True
                 break
@@ -382,27 +368,13 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, Q
                                 Pm, pv, Kst, kst, Q, Hxx, Hxd, Hdd, hx, hd, PA, PG, Lf, bf, xi, xn, idx):
                     ok = False
                     break
-                nF2 = 0
-                for i in range(nF):
-                    a = free[i]
-                    if (d[a] > 0.0 and s[a] >= hi[k, a]) or (d[a] < 0.0 and s[a] <= lo[k, a]):
-                        d[a] = 0.0
-                    else:
-                        free[nF2] = a
-                        nF2 += 1
+                nF2 = drop_crossing(s, d, lo[k], hi[k], free, nF)
                 if nF2 == nF:
                     break
                 nF = nF2
             if not ok:
                 break
-            tmax = 1e300
-            for a in range(n):
-                if d[a] > 0.0:
-                    tmax = min(tmax, (hi[k, a] - s[a]) / d[a])
-                elif d[a] < 0.0:
-                    tmax = min(tmax, (lo[k, a] - s[a]) / d[a])
-            if tmax < 0.0:
-                tmax = 0.0
+            tmax = step_limit(s, d, lo[k], hi[k], n)
             # J d for every row (one forward sweep): u = J_g d, d'Bd from J_r d and J_h d
             _forward(ABk, Jyk, order, ptr, d, nx, m, K, vals, dz, yv)
             gd = 0.0
