@@ -26,12 +26,15 @@ import numba as nb
 import numpy as np
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+#: the pieces the dense and the stage-form kernels share, inlined into their callers (numba IR
+#: inlining: no call per pass; measured 2-3 % of a CNO solve as calls)
+_inline = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False, inline="always")
 
 
-@_jit
-def _chol_solve(A, b, nF):
-    """Solve A[:nF,:nF] y = b[:nF] in place (A overwritten by its Cholesky factor).
-    Returns False if A is not numerically positive definite."""
+@_inline
+def chol_factor(A, nF):
+    """The Cholesky factor of A[:nF, :nF] in place (lower triangle); False if A is not
+    numerically positive definite."""
     for j in range(nF):
         d = A[j, j]
         for k in range(j):
@@ -45,20 +48,35 @@ def _chol_solve(A, b, nF):
             for k in range(j):
                 v -= A[i, k] * A[j, k]
             A[i, j] = v / d
-    for i in range(nF):  # forward: L y = b
-        v = b[i]
-        for k in range(i):
-            v -= A[i, k] * b[k]
-        b[i] = v / A[i, i]
-    for i in range(nF - 1, -1, -1):  # back: L^T x = y
-        v = b[i]
-        for k in range(i + 1, nF):
-            v -= A[k, i] * b[k]
-        b[i] = v / A[i, i]
     return True
 
 
+@_inline
+def chol_solve(L, b, nF):
+    """Solve (L L^T) y = b[:nF] in place, L from :func:`chol_factor`."""
+    for i in range(nF):  # forward: L y = b
+        v = b[i]
+        for k in range(i):
+            v -= L[i, k] * b[k]
+        b[i] = v / L[i, i]
+    for i in range(nF - 1, -1, -1):  # back: L^T x = y
+        v = b[i]
+        for k in range(i + 1, nF):
+            v -= L[k, i] * b[k]
+        b[i] = v / L[i, i]
+
+
 @_jit
+def _chol_solve(A, b, nF):
+    """Solve A[:nF,:nF] y = b[:nF] in place (A overwritten by its Cholesky factor).
+    Returns False if A is not numerically positive definite."""
+    if not chol_factor(A, nF):
+        return False
+    chol_solve(A, b, nF)
+    return True
+
+
+@_inline
 def penalty_set(t, ng, sets_k, act):
     """The projection's penalty set A = {t > 0} into act and sets_k[:ng]; True if it changed."""
     changed = False
@@ -71,7 +89,7 @@ def penalty_set(t, ng, sets_k, act):
     return changed
 
 
-@_jit
+@_inline
 def bound_sets(s, gr, lo, hi, n, ng, sets_k, free):
     """The projected gradient (stationarity over the box), the bound set W (epsilon-active bounds,
     Bertsekas: no zigzag along the box) into sets_k[ng:] and the free variables into free:
@@ -98,7 +116,7 @@ def bound_sets(s, gr, lo, hi, n, ng, sets_k, free):
     return pg, gmax, nF, changed
 
 
-@_jit
+@_inline
 def drop_crossing(s, d, lo, hi, free, nF):
     """Fix (d = 0) the free variables sitting on a bound that d would cross; the others stay in
     free[:returned count]."""
@@ -113,7 +131,7 @@ def drop_crossing(s, d, lo, hi, free, nF):
     return nF2
 
 
-@_jit
+@_inline
 def step_limit(s, d, lo, hi, n):
     """The largest t >= 0 with s + t d inside the box."""
     tmax = 1e300
@@ -127,7 +145,7 @@ def step_limit(s, d, lo, hi, n):
     return tmax
 
 
-@_jit
+@_inline
 def line_step(t, u_, ng, r, gd, dBd, tmax):
     """The exact step along the projection's direction d (box_qp, and stageqp.box_qp_stages):
     phi(t) = m(s + t d) is a convex piecewise quadratic on [0, tmax], phi'(t) = gd + t dBd +
@@ -162,7 +180,7 @@ def line_step(t, u_, ng, r, gd, dBd, tmax):
     return t_lo
 
 
-@_jit
+@_inline
 def line_value(t, u_, ng, r, gd, dBd, tt, m_cur):
     """m after the step tt along d, from its value m_cur before: phi(tt) - phi(0) = tt gd +
     tt^2 dBd / 2 + rho/2 sum [((t + tt u)^+)^2 - (t^+)^2] (gd holds the penalty's slope
@@ -416,7 +434,7 @@ def qp_multipliers(Jg, g, Jh, h, lam, mu, rho, s, lam_p, mu_p):
             mu_p[k, q] = mu[k, q] + r * v
 
 
-@_jit
+@_inline
 def viol_comp(g, h, lam, k, viol, comp):
     """Model k's violation max(max g^+, max |h|) and complementarity max |min(lam, -g)| into
     viol[k], comp[k] (NaN where its g, h or lam hold a NaN)."""

@@ -37,6 +37,8 @@ import numpy as np
 from ..problems.structured import _adjoint, _forward, row_groups
 from .kernels import (
     bound_sets,
+    chol_factor,
+    chol_solve,
     drop_crossing,
     line_step,
     line_value,
@@ -46,40 +48,6 @@ from .kernels import (
 )
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-
-
-@_jit
-def _small_chol(A, nf):
-    """Cholesky factor of A[:nf, :nf] in place (lower); False if not positive definite."""
-    for j in range(nf):
-        dd = A[j, j]
-        for k in range(j):
-            dd -= A[j, k] * A[j, k]
-        if not dd > 0.0:
-            return False
-        dd = np.sqrt(dd)
-        A[j, j] = dd
-        for i in range(j + 1, nf):
-            v = A[i, j]
-            for k in range(j):
-                v -= A[i, k] * A[j, k]
-            A[i, j] = v / dd
-    return True
-
-
-@_jit
-def _small_solve(L, b, nf):
-    """Solve (L L^T) x = b[:nf] in place, L from :func:`_small_chol`."""
-    for i in range(nf):
-        v = b[i]
-        for k in range(i):
-            v -= L[i, k] * b[k]
-        b[i] = v / L[i, i]
-    for i in range(nf - 1, -1, -1):
-        v = b[i]
-        for k in range(i + 1, nf):
-            v -= L[k, i] * b[k]
-        b[i] = v / L[i, i]
 
 
 @_jit
@@ -168,7 +136,7 @@ def _riccati(AB, Jy, Qres, gorder, gptr, act_row, r, w, gr, d, isfree, nx, m, K,
         for a in range(nf):
             for b in range(nf):
                 Lf[a, b] = Hdd[idx[a], idx[b]]
-        if nf and not _small_chol(Lf, nf):
+        if nf and not chol_factor(Lf, nf):
             return False
         # kk = -Hff^-1 (h_f + H_fW d_W)
         for a in range(nf):
@@ -177,14 +145,14 @@ def _riccati(AB, Jy, Qres, gorder, gptr, act_row, r, w, gr, d, isfree, nx, m, K,
                 if not isfree[k * m + j]:
                     v += Hdd[idx[a], j] * d[k * m + j]
             bf[a] = -v
-        _small_solve(Lf, bf, nf)
+        chol_solve(Lf, bf, nf)
         for a in range(nf):
             kst[k, a] = bf[a]
         # Kk = -Hff^-1 H_f,xi (column by column)
         for c in range(nxi):
             for a in range(nf):
                 bf[a] = -Hxd[c, idx[a]]
-            _small_solve(Lf, bf, nf)
+            chol_solve(Lf, bf, nf)
             for a in range(nf):
                 Kst[k, a, c] = bf[a]
         # P_k = Hxx + H_xi,f Kk, p_k = hx + H_xi,W d_W + H_xi,f kk
