@@ -34,7 +34,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..problems.structured import _adjoint, _forward, row_groups
+from ..problems.structured import _adjoint, _forward, forward_rows, row_groups
 from .kernels import (
     bound_sets,
     chol_factor,
@@ -48,6 +48,22 @@ from .kernels import (
 )
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+_inline = nb.njit(cache=True, nogil=True, fastmath=False, boundscheck=False, inline="always")
+
+
+@_inline
+def stage_data_finite(ABk, Jyk, order, ptr, nx, m, K):
+    """Whether one model's stage data are finite: A_k, B_k and the rows of ``order``."""
+    for p in range(ptr[K]):
+        for i in range(Jyk.shape[1]):
+            if not np.isfinite(Jyk[order[p], i]):
+                return False
+    for q in range(K - 1):
+        for i in range(nx):
+            for j in range(nx + m):
+                if not np.isfinite(ABk[q, i, j]):
+                    return False
+    return True
 
 
 @_jit
@@ -279,16 +295,7 @@ def box_qp_stages(AB, Jy, order, ptr, gorder, gptr, block, dest, w_r, gn, lmw, Q
                 for j in range(ny):
                     if not np.isfinite(Qres[q, i, j]):
                         fin = False
-        for p in range(ptr[K]):
-            for i in range(ny):
-                if not np.isfinite(Jyk[order[p], i]):
-                    fin = False
-        for q in range(K - 1):
-            for i in range(nx):
-                for j in range(nxi):
-                    if not np.isfinite(ABk[q, i, j]):
-                        fin = False
-        if not fin:
+        if not (fin and stage_data_finite(ABk, Jyk, order, ptr, nx, m, K)):
             for a in range(n):
                 s_out[k, a] = 0.0
             dm_out[k] = 0.0
@@ -535,24 +542,20 @@ def qp_multipliers_stages(AB, Jy, ghorder, ghptr, block, dest, g, h, lam, mu, rh
     """:func:`neuroplan.solvers.kernels.qp_multipliers` in stage form: lam^+ = (lam + rho (g + J_g s))^+,
     mu^+ = mu + rho (h + J_h s), J_g s and J_h s by one forward sweep."""
     M, n = s.shape
-    R = Jy.shape[1]
-    ny = Jy.shape[2]
     K = ghptr.shape[0] - 1
     m = n // K
-    nx = ny - 2 * m
-    vals = np.zeros(R)
-    dz = np.empty(nx)
-    y = np.empty(ny)
+    nx = Jy.shape[2] - 2 * m
+    vals = np.zeros((M, Jy.shape[1]))
+    forward_rows(AB, Jy, ghorder, ghptr, s, nx, m, K, vals)
     for k in range(M):
         r = rho[k]
-        _forward(AB[k], Jy[k], ghorder, ghptr, s[k], nx, m, K, vals, dz, y)
         for p in range(ghptr[K]):
             row = ghorder[p]
             q = dest[row]
             if block[row] == 1:
-                lam_p[k, q] = max(lam[k, q] + r * (g[k, q] + vals[row]), 0.0)
+                lam_p[k, q] = max(lam[k, q] + r * (g[k, q] + vals[k, row]), 0.0)
             else:
-                mu_p[k, q] = mu[k, q] + r * (h[k, q] + vals[row])
+                mu_p[k, q] = mu[k, q] + r * (h[k, q] + vals[k, row])
 
 
 @_jit
@@ -573,19 +576,11 @@ def kkt_parts_stages(grad_f, AB, Jy, ghorder, ghptr, block, dest, g, h, X, lam, 
     tmp = np.empty(nx)
     gy = np.empty(ny)
     for k in range(M):
-        bad = False
+        bad = not stage_data_finite(AB[k], Jy[k], ghorder, ghptr, nx, m, K)
         for p in range(ghptr[K]):
             row = ghorder[p]
             q = dest[row]
             W[row] = lam[k, q] if block[row] == 1 else mu[k, q]
-            for i in range(ny):
-                if not np.isfinite(Jy[k, row, i]):
-                    bad = True
-        for q in range(K - 1):
-            for i in range(nx):
-                for j in range(nx + m):
-                    if not np.isfinite(AB[k, q, i, j]):
-                        bad = True
         _adjoint(AB[k], Jy[k], ghorder, ghptr, W, nx, m, K, gl, mu_, tmp, gy)
         v = 0.0
         for a in range(n):
