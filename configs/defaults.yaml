@@ -87,6 +87,9 @@ procedure:
   kappa_terminal: 0.01         # m, terminal progress D + 2 kappa_terminal (1 - cos(psi - psi_d)) of (5)'s (4g)
   terminal_reach: 0.01         # m; terminal auxiliary control drives to p_d beyond this, else turns to psi_d
   align_within: 0.025          # m; (5) faces and reaches p_d while the backup's rest point is beyond success_pos, until within this
+  # the terminal phase executes the backup without solving (5) again once the backup comes to rest at the
+  # goal (its rest state passes the success test): re-planning inside the tolerance only puts off the rest
+  hold_at_goal: true
   success_pos: 0.05            # m
   success_psi: 0.1             # rad
   rest_frac: 0.01              # at rest: every velocity within this fraction of its bound

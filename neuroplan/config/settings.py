@@ -116,6 +116,7 @@ class ProcedureSettings:
     kappa_terminal: float
     terminal_reach: float
     align_within: float
+    hold_at_goal: bool
     success_pos: float
     success_psi: float
     rest_frac: float

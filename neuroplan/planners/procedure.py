@@ -19,7 +19,10 @@ Per step, from the executed state z(t) and the backup (tau^, z^) on [t, t+dT], d
 4. execute Tc; the executed part of the chosen trajectory becomes history and its rest
    becomes the new backup; switch to the next waypoint when p(t) or the backup's end is in
    its disc and the backup is a feasible point of the next waypoint's (4d)/(4f)
-   (acceptance.switch_ready).
+   (acceptance.switch_ready);
+5. in the terminal phase, once the backup comes to rest at the goal (its rest state passes the
+   success test), execute it, held at rest past its end, without solving (5) again
+   (``procedure.hold_at_goal``; steps.csv phase ``hold``).
 
 The dense check here is the planner's own acceptance test (fine RK4 at ``dense_samples``
 points per sub-step, footprint distance to the uninflated obstacles and box, every
@@ -42,6 +45,7 @@ from ..config import Terrain, terrain_from_resolved, vehicle_from_resolved
 from ..problems import HorizonProblem
 from ..solvers.base import SolveResult
 from ..vehicles import Vehicle, make_vehicle
+from ..world.geometry import cells_for_waypoint
 from ..world.gridpath import plan_route
 from .acceptance import (
     acceptance_reason,
@@ -51,7 +55,7 @@ from .acceptance import (
     terminal_context,
     terminal_ready,
 )
-from .common import RunOutput, StepRecord, success
+from .common import PHASE_HOLD, RunOutput, StepRecord, success
 from .plans import PlanRecorder
 
 #: relative rounding allowance of the velocity bounds at the nodes (the verifier's BOUND_TOL)
@@ -213,6 +217,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     success_prev = False
     reaching = False  # terminal phase: (5) toward the bearing to p_d (True) or toward psi_d
     success_pos, align_within = float(prc["success_pos"]), float(prc["align_within"])
+    hold_at_goal = bool(prc["hold_at_goal"])
     eps_t = 1e-9
     while t < V.Tp - eps_t:
         if phase == "navigation":
@@ -227,6 +232,32 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             if ok_now and success_prev:
                 break
             success_prev = ok_now
+            if hold_at_goal and success(backup_z[-1], goal, V, prc):
+                # the backup (the plan accepted last) already brings the vehicle to rest at the
+                # goal, the success test: execute it, held at rest (zero input) past its end,
+                # without solving (5) again. Every new plan of (5) ends at rest only at the end
+                # of its own horizon, so re-planning inside the goal's tolerance only moves the
+                # vehicle within it and puts off the rest (measured: terrain b, ASV, start 1,
+                # the plan accepted at t = 21 s rests at the goal at 27.0 s; re-planned every
+                # Tc, the vessel crept 1.2 cm and came to rest at 30.9 s). Safe: the backup is
+                # feasible by Procedure 1, and the hold is checked by the dense check too.
+                hold_tau = np.vstack([backup_tau, np.zeros((K - len(backup_tau), V.m))])
+                hold_z = V.rollout(z, hold_tau)
+                if not checker.check(z, hold_tau, hold_z):
+                    steps.append(StepRecord(round(t, 9), PHASE_HOLD, N, True, float("nan"), float("nan"), 0, 0,
+                                            0.0, False, "", False))
+                    plans.add(t, PHASE_HOLD, N, True, False, hold_z, hold_tau, None, None,
+                              cells_for_waypoint(route.cells, N - 1), 0.0)
+                    hist_tau.extend(hold_tau[:ne])
+                    hist_z.extend(hold_z[1:ne + 1])
+                    z = hold_z[ne].copy()
+                    backup_tau = hold_tau[ne:].copy()
+                    backup_z = hold_z[ne:].copy()
+                    prev_x = prob_term.to_x(hold_tau)
+                    t += V.Tc
+                    if progress is not None:
+                        progress(t, N, 0.0)
+                    continue
             # problem (5) in two stages, like the terminal auxiliary control: while the backup's
             # rest point p^(t+dT) is farther than success_pos from p_d, (5) toward p_d with the
             # bearing from that rest point as the target heading ("reach"), until the rest point

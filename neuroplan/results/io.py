@@ -22,7 +22,9 @@ reader ignores).  Floats are written as Python's shortest round-trip repr and
 read back with an exact float parser, so a trajectory read back is bit-for-bit the one written.
 
 Phases in ``steps.csv``: the receding-horizon procedure (SPEC §4.3) writes ``navigation``
-for problem (4) and ``terminal`` for problem (5); fallbacks are counted in those two phases.
+for problem (4), ``terminal`` for problem (5) and ``hold`` for a terminal step that executes the
+backup without a solve because the backup already rests at the goal (``procedure.hold_at_goal``;
+no solve time, no objective); fallbacks are counted in the first two phases.
 """
 
 from __future__ import annotations

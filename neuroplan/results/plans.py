@@ -15,7 +15,7 @@ facets of any cell; time runs along axis 1 of the per-step arrays)::
     h, Tc, T         ()             sub-step, executed part and horizon (s)
     waypoints        (N, 2)         the route's waypoints (m); radii (N,) their discs
     t                (S,)           step start time (s), = steps.csv t
-    phase            (S,)           'navigation' | 'terminal'
+    phase            (S,)           'navigation' | 'terminal' | 'hold' (plan: the executed backup)
     waypoint         (S,)           1-based waypoint of the step, = steps.csv waypoint
     accepted         (S,)           the plan was executed (else the backup was)
     recovering       (S,)           the backup headed for the previous waypoint (SPEC §4.3)
