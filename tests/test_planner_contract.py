@@ -217,13 +217,22 @@ def test_steps_csv_one_row_per_step(run):
     assert len(steps) == len(run.steps) >= 1
     # one row per receding-horizon step, at t = k Tc
     np.testing.assert_allclose(steps["t"].to_numpy(float), np.arange(len(steps)) * run.V.Tc, rtol=0, atol=1e-9)
-    assert set(steps["phase"]) <= {"navigation", "terminal"}
-    terminal = (steps["phase"] == "terminal").to_numpy()
+    assert set(steps["phase"]) <= {"navigation", "terminal", "hold"}
+    phase = steps["phase"].to_numpy(str)
+    terminal = phase != "navigation"
     assert not np.any(terminal[:-1] & ~terminal[1:]), "the terminal phase, once entered, is never left"
+    hold = phase == "hold"
+    assert not np.any(hold[:-1] & ~hold[1:]), "a hold lasts to the end of the run"
+    if hold.any():  # only Procedure 1 holds (procedure.hold_at_goal): at the goal, or on the way to rest there at Tp
+        assert run.planner != "dsp"
+        assert run.metrics["success"] or float(run.traj["t"].iloc[-1]) >= run.V.Tp - 1e-9
+        assert steps["accepted"][hold].astype(str).eq("True").all()
+        assert steps["solve_time_s"][hold].isna().all() and (steps["iterations"][hold] == 0).all()
     wp = steps["waypoint"].to_numpy()
     assert np.all(wp >= 1) and np.all(np.diff(wp) >= 0)
-    assert np.all(np.isfinite(steps["solve_time_s"])) and np.all(steps["solve_time_s"] >= 0)
-    assert np.all(steps["iterations"] >= 1) and np.all(steps["evaluations"] >= 1)
+    solved = steps[~hold]
+    assert np.all(np.isfinite(solved["solve_time_s"])) and np.all(solved["solve_time_s"] >= 0)
+    assert np.all(solved["iterations"] >= 1) and np.all(solved["evaluations"] >= 1)
     assert set(steps["accepted"].astype(str)) <= {"True", "False"}
 
 

@@ -45,8 +45,9 @@ class StaySolver:
 def test_backup_carries_vehicle_when_solver_fails(vehicle, tmp_path):
     r = _resolved(vehicle=vehicle, overrides={"horizon.Tp": 40.0 if vehicle == "uwv" else 90.0})
     out = run_procedure(r, FailingSolver, np.random.default_rng(0))
-    assert not out.steps["accepted"].any()
-    assert set(out.steps["reason"]) == {"solver failed"}
+    solved = out.steps[out.steps["phase"] != "hold"]  # a hold (at the goal, by the backup) solves nothing
+    assert not solved["accepted"].any()
+    assert set(solved["reason"]) == {"solver failed"}
     # progress: the vehicle moved toward the goal along the route
     z0, z1 = out.trajectory.iloc[0], out.trajectory.iloc[-1]
     goal = out.route.goal
