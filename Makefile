@@ -73,7 +73,8 @@ worlds: $(STAMP)
 # ... and NDP, IPOPT and DSP on them for both vehicles (configs/worlds-sweep.yaml, 600 cases:
 # hours on 2 cores; resumable, run it again to continue), then the summary in
 # results/worlds-sweep/worlds-summary/. WORLDS_EXECUTOR=dask runs it on a local Dask cluster.
-# Measured: 46.5 min on this 2-core machine (NDP and IPOPT 36 min, DSP 10 min).
+# Measured: 22.8 min on this 2-core machine with the compiled functions cached (46.5 min before the
+# compiled step and the hold at the goal).
 WORLDS_EXECUTOR ?= process
 worlds-sweep: $(STAMP)
 	$(BIN)/neuroplan sweep configs/worlds-sweep.yaml --executor $(WORLDS_EXECUTOR) $(if $(filter dask,$(WORLDS_EXECUTOR)),--dask-local 2,)
