@@ -140,8 +140,10 @@ def scaling_table(raw: pd.DataFrame) -> pd.DataFrame:
 
 
 def end_to_end(cases=(("a", "uwv", 0), ("d", "asv", 0)), log=print, settings: dict | None = None) -> pd.DataFrame:
-    """Wall time of full NDP runs (Procedure 1 with CNO, default settings), one per vehicle."""
+    """Wall time of full NDP runs (Procedure 1 with CNO, default settings), one per vehicle; the
+    steps, solve times and accepted fraction are the planning steps' (hold steps solve nothing)."""
     from ..config import case_seed
+    from ..planners.common import PHASE_HOLD
     from ..planners.procedure import run_procedure
     from ..solvers import make_solver_factory
     rows = []
@@ -150,12 +152,15 @@ def end_to_end(cases=(("a", "uwv", 0), ("d", "asv", 0)), log=print, settings: di
         t0 = time.perf_counter()
         out = run_procedure(resolved, make_solver_factory(resolved), np.random.default_rng(case_seed(resolved)))
         wall = time.perf_counter() - t0
-        st = out.steps["solve_time_s"].to_numpy()
+        hold = (out.steps["phase"] == PHASE_HOLD).to_numpy()  # at the goal: nothing solved
+        planning = out.steps[~hold]
+        st = planning["solve_time_s"].to_numpy(float)
         sim_t = float(out.trajectory["t"].iloc[-1])
-        rows.append({"run": f"{terrain}-{vehicle}-s{start}", "vehicle": vehicle, "steps": len(st), "wall_s": wall,
+        rows.append({"run": f"{terrain}-{vehicle}-s{start}", "vehicle": vehicle, "steps": len(st),
+                     "holds": int(hold.sum()), "wall_s": wall,
                      "simulated_s": sim_t, "real_time_factor": wall / sim_t if sim_t > 0 else float("nan"),
                      "median_solve_s": float(np.median(st)), "p95_solve_s": float(np.percentile(st, 95)),
-                     "accepted": float(out.steps["accepted"].mean())})
+                     "accepted": float(planning["accepted"].astype(bool).mean())})
         if log is not None:
             log(f"end-to-end: {rows[-1]['run']}: {wall:.1f} s wall for {sim_t:.1f} s simulated")
     return pd.DataFrame(rows)
