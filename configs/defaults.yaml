@@ -74,7 +74,7 @@ cno:
   c1: 1.496
   c2: 1.496
   feas_tol: 1.0e-6             # max scaled violation of a feasible point (SPEC §4.2)
-  polish_steps: 40             # final polish: Euler steps of the best model alone until its KKT residual <= neuro.tol
+  polish_steps: 60             # final polish: Euler steps of the best model alone until its KKT residual <= neuro.tol (README: why 60)
   polish_metric: newton        # the polish's metric (newton: exact Hessian of the Lagrangian; see solvers/cno.py)
   polish_rho_max: 1.0e+8       # the polish settles the whole state (dual layer too); rho adapts up to this meanwhile
   diversity_threshold: 0.05    # wavelet mutation below this mean distance to p_g

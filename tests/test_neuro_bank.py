@@ -26,7 +26,7 @@ from neuroplan.vehicles import make_vehicle
 BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
 #: per vehicle two navigation problems (a first step, a step right after a waypoint switch
 #: or a regular one), a terminal one, and one of the hard set
-CASES = ["a-uwv-s0-k000", "b-uwv-s1-k021", "a-uwv-s1-k042", "b-uwv-trap-k001",
+CASES = ["a-uwv-s0-k000", "b-uwv-s1-k021", "a-uwv-s0-k054", "b-uwv-trap-k001",
          "d-asv-s0-k020", "d-asv-s1-k004", "d-asv-s1-k026", "d-asv-away0-k000"]
 EQUILIBRIA = ["a-uwv-s0-k000", "d-asv-s1-k004"]
 

@@ -58,7 +58,7 @@ neuro: {rho: 100.0, rho_max: 1000.0, rho_growth: 10.0, rho_decrease: 0.25, eps: 
   dual_rate: 1.0, max_steps: 8, qp_iters: 50, projection: auto, stages_from_K: 30,
   max_halvings: 10, nu_up: 4.0, lm_initial: 0.01, tol: 1.0e-06, margin: 5.0e-07}
 cno: {particles: 10, max_iterations: 10, stall_iterations: 3, improve_tol: 0.0001,
-  w: 0.7298, c1: 1.496, c2: 1.496, feas_tol: 1.0e-06, polish_steps: 40, polish_metric: newton,
+  w: 0.7298, c1: 1.496, c2: 1.496, feas_tol: 1.0e-06, polish_steps: 60, polish_metric: newton,
   polish_rho_max: 100000000.0, diversity_threshold: 0.05, mutation_prob: 0.2, wavelet_g: 10000.0,
   wavelet_zeta: 2.0, budget_s: 20.0}
 procedure: {kappa: 0.1, kappa_terminal: 0.01, terminal_reach: 0.01, align_within: 0.025,
@@ -67,4 +67,4 @@ procedure: {kappa: 0.1, kappa_terminal: 0.01, terminal_reach: 0.01, align_within
 dsp: {n: 9, accel_factor: 1.0, rotate_within: 0.03, safe_stop: false}
 ipopt: {multistart: 0, max_iter: 300, tol: 1.0e-08, budget_s: 20.0}
 versions: {python: 3.11.7, numpy: 2.4.6, scipy: 1.17.1, casadi: 3.8.2, shapely: 2.2.0,
-  pandas: 3.1.2, neuroplan: 0.1.0, git_commit: c0c19d4e4ec37adf277018f881e59c49425bf552}
+  pandas: 3.1.2, neuroplan: 0.1.0, git_commit: 05030bdf8d6dd939695fa62ff460a3e3917dc55e}
