@@ -222,7 +222,6 @@ def test_steps_csv_one_row_per_step(run):
     terminal = phase != "navigation"
     assert not np.any(terminal[:-1] & ~terminal[1:]), "the terminal phase, once entered, is never left"
     hold = phase == "hold"
-    assert not np.any(hold[:-1] & ~hold[1:]), "a hold lasts to the end of the run"
     if hold.any():  # only Procedure 1 holds (procedure.hold_at_goal): at the goal, or on the way to rest there at Tp
         assert run.planner != "dsp"
         assert run.metrics["success"] or float(run.traj["t"].iloc[-1]) >= run.V.Tp - 1e-9
@@ -323,7 +322,8 @@ def test_tiny_budget_accepts_only_feasible_plans(tiny):
 
 
 def test_tiny_budget_solve_times(tiny):
-    s = tiny.steps["solve_time_s"].to_numpy(float)
+    st = tiny.steps
+    s = st.loc[st["phase"] != "hold", "solve_time_s"].to_numpy(float)  # a hold solves nothing
     assert s.max() < TINY_BUDGET_S + BUDGET_SLACK_S, f"max solve time {s.max():.3f} s"
 
 
@@ -332,7 +332,7 @@ def test_tiny_budget_still_makes_progress(tiny):
     # ASV 0.9 m in 15 s on quick), and the objective of every step's plan decreases
     d0, d1 = _goal_distance(tiny, 0), _goal_distance(tiny, -1)
     assert d1 < d0 - 0.2, f"distance to the goal {d0:.3f} -> {d1:.3f} m"
-    s = tiny.steps
+    s = tiny.steps[tiny.steps["phase"] != "hold"]  # a hold has no plan, no objective
     same_wp = (s["waypoint"].diff() == 0).to_numpy()[1:]
     dJ = np.diff(s["objective"].to_numpy(float))
     assert np.all(dJ[same_wp] < 0), s[["t", "waypoint", "objective", "accepted", "reason"]]

@@ -16,7 +16,6 @@ from ..vehicles import Vehicle
 from ..vehicles.base import wrap_angle
 from ..world.gridpath import Route
 
-
 #: steps.csv phase of a terminal step that executes the backup without a solve, because the
 #: backup already comes to rest at the goal (procedure.hold_at_goal); not a planning step:
 #: fallback rates count the navigation and terminal phases only

@@ -174,7 +174,8 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     ``step_hook(info)``, if given, receives per step a dict with the state ``z``, waypoint
     index ``i`` (0-based), ``phase``, the unextended backup ``backup_tau``/``backup_z``,
     the input executed last ``x_last``, ``pvec``, the step context ``ctx``, the plan ``x_star``
-    and the verdict (``accepted``, ``reason``): what tests replay.
+    and the verdict (``accepted``, ``reason``): what tests replay. It is called for the steps
+    that solve a problem only, not for hold steps (``procedure.hold_at_goal``).
 
     ``solver_factory(problem) -> solver`` with ``solver.solve(pvec, warm, rng, budget_s,
     record) -> SolveResult`` (see solvers/cno.py). ``progress(t, waypoint, solve_time_s)``
@@ -243,11 +244,11 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
                 # feasible by Procedure 1, and the hold is checked by the dense check too.
                 hold_tau = np.vstack([backup_tau, np.zeros((K - len(backup_tau), V.m))])
                 hold_z = V.rollout(z, hold_tau)
-                if not checker.check(z, hold_tau, hold_z):
+                if checker.check(z, hold_tau, hold_z) == "":  # '' = safe (else: solve (5) as usual)
                     steps.append(StepRecord(round(t, 9), PHASE_HOLD, N, True, float("nan"), float("nan"), 0, 0,
                                             0.0, False, "", False))
                     plans.add(t, PHASE_HOLD, N, True, False, hold_z, hold_tau, None, None,
-                              cells_for_waypoint(route.cells, N - 1), 0.0)
+                              cells_for_waypoint(route.cells, N - 1), float("nan"))
                     hist_tau.extend(hold_tau[:ne])
                     hist_z.extend(hold_z[1:ne + 1])
                     z = hold_z[ne].copy()

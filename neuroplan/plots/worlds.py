@@ -176,7 +176,7 @@ def classify_run(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame, me
     phase = str(steps["phase"].iloc[-1]) if len(steps) else ""
     where = (f"in the terminal phase {float(metrics.get('final_position_error_m', math.nan)):.3f} m and "
              f"{float(metrics.get('final_heading_error_rad', math.nan)):.2f} rad from the goal"
-             if phase == "terminal" else f"waypoint {wp_last} of {n_wp}, {phi_end:.2f} m of route left")
+             if phase in ("terminal", "hold") else f"waypoint {wp_last} of {n_wp}, {phi_end:.2f} m of route left")
     win = f"in the last {min(W, t_end - float(t[0])):g} s ({n} steps)"
     frac = float(settings["failure_fraction"])
     if n and rejected.mean() >= frac:
