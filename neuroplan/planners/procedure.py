@@ -167,6 +167,14 @@ def shared_problem(resolved: dict, V: Vehicle, kind: str, max_facets: int) -> Ho
     return P
 
 
+def _execute(use_tau: np.ndarray, use_z: np.ndarray, ne: int, hist_tau: list, hist_z: list):
+    """Execute the first ne sub-steps of the chosen trajectory (appended to the history);
+    returns (the state reached, the rest as the new backup: its inputs and states)."""
+    hist_tau.extend(use_tau[:ne])
+    hist_z.extend(use_z[1:ne + 1])
+    return use_z[ne].copy(), use_tau[ne:].copy(), use_z[ne:].copy()
+
+
 def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None,
                   step_hook=None) -> RunOutput:
     """Procedure 1 for one resolved run config.
@@ -242,18 +250,15 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
                 # the plan accepted at t = 21 s rests at the goal at 27.0 s; re-planned every
                 # Tc, the vessel crept 1.2 cm and came to rest at 30.9 s). Safe: the backup is
                 # feasible by Procedure 1, and the hold is checked by the dense check too.
-                hold_tau = np.vstack([backup_tau, np.zeros((K - len(backup_tau), V.m))])
-                hold_z = V.rollout(z, hold_tau)
+                rest = np.zeros((K - len(backup_tau), V.m))
+                hold_tau = np.vstack([backup_tau, rest])
+                hold_z = np.vstack([backup_z, V.rollout(backup_z[-1], rest)[1:]])  # backup_z[0] is z
                 if checker.check(z, hold_tau, hold_z) == "":  # '' = safe (else: solve (5) as usual)
                     steps.append(StepRecord(round(t, 9), PHASE_HOLD, N, True, float("nan"), float("nan"), 0, 0,
                                             0.0, False, "", False))
                     plans.add(t, PHASE_HOLD, N, True, False, hold_z, hold_tau, None, None,
                               cells_for_waypoint(route.cells, N - 1), float("nan"))
-                    hist_tau.extend(hold_tau[:ne])
-                    hist_z.extend(hold_z[1:ne + 1])
-                    z = hold_z[ne].copy()
-                    backup_tau = hold_tau[ne:].copy()
-                    backup_z = hold_z[ne:].copy()
+                    z, backup_tau, backup_z = _execute(hold_tau, hold_z, ne, hist_tau, hist_z)
                     prev_x = prob_term.to_x(hold_tau)
                     t += V.Tc
                     if progress is not None:
@@ -331,11 +336,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             p_z = V.rollout(z, p_tau) if p_tau is not None else None
         plans.add(t, phase, steps[-1].waypoint, accepted, recovering, p_z, p_tau, bk_z, bk_tau, ctx.cells, solve_time)
         # 4. execute Tc; the rest becomes the new backup
-        hist_tau.extend(use_tau[:ne])
-        hist_z.extend(use_z[1:ne + 1])
-        z = use_z[ne].copy()
-        backup_tau = use_tau[ne:].copy()
-        backup_z = use_z[ne:].copy()
+        z, backup_tau, backup_z = _execute(use_tau, use_z, ne, hist_tau, hist_z)
         t += V.Tc
         if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, backup_z[1:, :2], beta, tol_m):
             i += 1

@@ -327,9 +327,9 @@ class _Animator:
         t = float(P["t"][s])
         phase = str(P["phase"][s])
         where = f"waypoint {wp}/{N}" if phase == "navigation" else "terminal (goal)"
-        line1 = f"t = {t:6.1f} s   step {s + 1}/{S}   {where}   solve {float(P['solve_time_s'][s]):.3f} s"
+        solve = "no solve" if phase == "hold" else f"solve {float(P['solve_time_s'][s]):.3f} s"
+        line1 = f"t = {t:6.1f} s   step {s + 1}/{S}   {where}   {solve}"
         if phase == "hold":
-            line1 = f"t = {t:6.1f} s   step {s + 1}/{S}   {where}   no solve"
             line2 = "the backup rests at the goal: held, (5) not solved again"
         elif bool(P["accepted"][s]):
             line2 = ("chosen rollout (admissible)" if d.planner == "dsp" else
