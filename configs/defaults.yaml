@@ -77,6 +77,8 @@ cno:
   polish_steps: 60             # final polish: Euler steps of the best model alone until its KKT residual <= neuro.tol (README: why 60)
   polish_metric: newton        # the polish's metric (newton: exact Hessian of the Lagrangian; see solvers/cno.py)
   polish_rho_max: 1.0e+8       # the polish settles the whole state (dual layer too); rho adapts up to this meanwhile
+  polish_candidates: 2         # polish the best model and up to this - 1 models of the last run with a lower objective (README: why)
+  polish_viol: 1.0e-3          # ... whose scaled violation is within this
   diversity_threshold: 0.05    # wavelet mutation below this mean distance to p_g
   mutation_prob: 0.2           # p_m
   wavelet_g: 10000.0

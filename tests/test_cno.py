@@ -208,6 +208,45 @@ def test_models_closing_in_on_the_feasible_set_are_not_stopped():
     assert s.iterations == 4
 
 
+def test_polish_takes_a_better_model_that_the_population_left_short_of_feasible():
+    """cno.polish_candidates: the best model by fitness (feasible, in the local minimum) is
+    polished together with a model of the last run that has a lower objective but a violation
+    above feas_tol (within polish_viol); the polished candidate wins when it settles feasible.
+    Measured on the paper's c-asv start 0 at t = 7.5 s: 6 models crept at a violation of 1e-5
+    towards J = 135.2 while the warm start's model reached J = 166.9 feasible; the run took
+    166.9 under one random stream in eight. A candidate beyond polish_viol, or a budget of one
+    candidate, leaves the result to the best model alone."""
+    from neuroplan.solvers.neurodynamics import NeuroResult
+
+    local, near_global = np.array([0.615, 0.0]), np.array([-0.77, 0.0])
+
+    def make(viol_near, **kw):
+        cno = make_cno(particles=2, max_iterations=1, **kw)
+
+        def run(X, pvec, lam=None, mu=None, record=False, deadline=None, max_steps=None, settle=False):
+            x = np.stack([local, near_global])
+            f = DoubleWell._f(x)
+            return NeuroResult(x=x, lam=np.zeros((2, 1)), mu=np.zeros((2, 0)), f=f,
+                               violation=np.array([0.0, viol_near]), residual=np.array([0.0, 1e-3]), steps=8,
+                               evaluations=2, neuronal_time=np.ones(2), converged=np.array([True, False]))
+        cno.model.run = run
+        seen = []
+        polish = cno.polisher.run
+
+        def polisher(X, *a, **k):
+            seen.append(len(X))
+            return polish(X, *a, **k)
+        cno.polisher.run = polisher
+        return cno.solve(FREE, [local], np.random.default_rng(0)), seen
+
+    s, seen = make(1e-5)
+    assert seen == [2] and s.feasible and s.x[0] < 0 and s.f == pytest.approx(-0.2224, abs=1e-3)
+    s, seen = make(1e-5, polish_candidates=1)
+    assert seen == [1] and s.x[0] > 0 and s.f == pytest.approx(0.199, abs=1e-3)
+    s, seen = make(CNO_CFG["polish_viol"] * 2)
+    assert seen == [1] and s.x[0] > 0
+
+
 # ----------------------------------------------------------------------------- box, trace
 @pytest.mark.parametrize("metric", METRICS)
 def test_trace_and_result_stay_in_box(metric):

@@ -101,6 +101,8 @@ class CnoSettings:
     polish_steps: int
     polish_metric: str
     polish_rho_max: float
+    polish_candidates: int
+    polish_viol: float
     diversity_threshold: float
     mutation_prob: float
     wavelet_g: float
@@ -220,7 +222,7 @@ _POSITIVE = {
     "geometry.grid_cell", "geometry.beta", "geometry.waypoint_radius_max", "geometry.waypoint_radius_factor",
     "geometry.max_grid_cells", "problem.obstacle_scale", "problem.eps_h", "neuro.rho", "neuro.eps", "neuro.alpha",
     "neuro.max_steps", "neuro.tol", "neuro.dual_rate", "neuro.qp_iters", "neuro.stages_from_K", "cno.particles", "cno.max_iterations", "cno.stall_iterations",
-    "cno.feas_tol", "cno.polish_rho_max", "cno.wavelet_g", "cno.wavelet_zeta", "cno.budget_s", "procedure.success_pos",
+    "cno.feas_tol", "cno.polish_rho_max", "cno.polish_candidates", "cno.wavelet_g", "cno.wavelet_zeta", "cno.budget_s", "procedure.success_pos",
     "procedure.success_psi", "procedure.rest_frac", "procedure.dense_samples", "problem.between_samples", "dsp.n", "dsp.accel_factor",
     "ipopt.max_iter", "ipopt.tol", "ipopt.budget_s",
 }
@@ -236,7 +238,7 @@ _RANGES = {
     "geometry.inflation_extra": (0.0, MAX_COORD), "geometry.corridor_margin_extra": (0.0, MAX_COORD),
     "geometry.waypoint_radius_max": (0.0, MAX_COORD), "geometry.waypoint_radius_factor": (0.0, MAX_COORD),
     "neuro.nu_up": (1.0, 1e6), "problem.S": (0.0, 1e6), "problem.S_terminal": (0.0, 1e6),
-    "problem.bound_tolerance": (0.0, 0.1), "problem.bound_margin": (0.0, 0.1),
+    "problem.bound_tolerance": (0.0, 0.1), "cno.polish_viol": (0.0, 1e6), "problem.bound_margin": (0.0, 0.1),
     "problem.between_sharpness": (0.0, 1e8),
 }
 

@@ -60,6 +60,8 @@ class CNO:
         self.g_w, self.zeta = float(c["wavelet_g"]), float(c["wavelet_zeta"])
         self.improve_tol = float(c["improve_tol"])
         self.polish_steps = int(c["polish_steps"])
+        self.polish_candidates = int(c["polish_candidates"])
+        self.polish_viol = float(c["polish_viol"])
         # the polish integrates the same network in the metric ``cno.polish_metric`` (default
         # 'newton': the exact Hessian of the Lagrangian, which the Gauss-Newton metric of the
         # population lacks; near a KKT point it makes the unit Euler step a Newton-SQP step)
@@ -173,23 +175,51 @@ class CNO:
         # model that stopped with its KKT residual and primal velocity within the tolerance may
         # still be moving in its dual layer (onto g <= -margin): it is polished too
         if self.polish_steps > 0 and glam is not None and not timed_out:
-            pr = self.polisher.run(gbest[None], pvec, glam[None], gmu[None], record=record, deadline=deadline,
-                                max_steps=self.polish_steps, settle=True)
+            # with it, up to polish_candidates - 1 models of the last run whose objective is
+            # lower than the best's by more than 1e-3 (relative) and whose violation is within
+            # polish_viol: a model that creeps towards a better KKT point without reaching the
+            # feasibility tolerance in the population's metric is settled by the polish too
+            cand = np.zeros(0, int)
+            if self.polish_candidates > 1 and res.x.shape[0] > 1:
+                better = np.isfinite(res.f) & (res.violation <= self.polish_viol) \
+                    & (res.f < gf - 1e-3 * max(1.0, abs(gf))) & np.any(res.x != gbest, axis=1)
+                cand = np.flatnonzero(better)
+                cand = cand[np.argsort(res.f[cand], kind="stable")][:self.polish_candidates - 1]
+            X0, L0, U0 = gbest[None], glam[None], gmu[None]
+            if cand.size:
+                X0 = np.vstack([X0, res.x[cand]])
+                L0, U0 = np.vstack([L0, res.lam[cand]]), np.vstack([U0, res.mu[cand]])
+            pr = self.polisher.run(X0, pvec, L0, U0, record=record, deadline=deadline,
+                                   max_steps=self.polish_steps, settle=True)
             evals += pr.evaluations
             t_neuro += float(pr.neuronal_time.sum())
-            pfit_ = float(self.fitness(pr.f, pr.violation)[0])
+            pfits = self.fitness(pr.f, pr.violation)
+            pfit_ = float(pfits[0])
             # taken if it converged to a point no worse than 1e-3 (relative), or improved
             near = pfit_ <= gfit + 1e-3 * max(1.0, abs(gfit))
+            take = None
             if pfit_ <= gfit or (near and pr.converged[0] and pr.violation[0] <= self.feas_tol):
+                take, gfit_new = 0, pfit_
+            else:
+                gfit_new = gfit
+            # a polished candidate is taken only if it settled, feasible, at a lower fitness
+            for j in range(1, len(pfits)):
+                if pr.converged[j] and pr.violation[j] <= self.feas_tol and pfits[j] < gfit_new:
+                    take, gfit_new = j, float(pfits[j])
+            if take is not None:
+                if take > 0:
+                    trace = None
+                    if record and res.trace is not None:
+                        trace = {k: v[:, cand[take - 1]] for k, v in res.trace.items()}
                 if record and pr.trace is not None and trace is not None:
                     # the polish's states follow, its first one at the same neuronal time as the
                     # last state of the run (the same x, its velocity and residual now measured
                     # in the polish's metric)
                     t_end = trace["t"][-1]
-                    trace = {"t": np.concatenate([trace["t"], t_end + pr.trace["t"][:, 0]]),
-                             **{k: np.concatenate([trace[k], pr.trace[k][:, 0]]) for k in trace if k != "t"}}
-                gbest, gfit, gf, gviol = pr.x[0].copy(), pfit_, float(pr.f[0]), float(pr.violation[0])
-                glam, gmu, gres = pr.lam[0].copy(), pr.mu[0].copy(), float(pr.residual[0])
+                    trace = {"t": np.concatenate([trace["t"], t_end + pr.trace["t"][:, take]]),
+                             **{k: np.concatenate([trace[k], pr.trace[k][:, take]]) for k in trace if k != "t"}}
+                gbest, gfit, gf, gviol = pr.x[take].copy(), float(pfits[take]), float(pr.f[take]), float(pr.violation[take])
+                glam, gmu, gres = pr.lam[take].copy(), pr.mu[take].copy(), float(pr.residual[take])
         # a best point whose model never converged (KKT residual above tol) gives way to the
         # best converged one unless it is better by more than 1e-3 (relative)
         if not gres <= self.model.tol and conv_best is not None and \
