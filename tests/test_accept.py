@@ -40,7 +40,7 @@ from neuroplan.planners.acceptance import (
     progress_value,
     terminal_context,
 )
-from neuroplan.planners.procedure import SafetyChecker
+from neuroplan.planners.procedure import SafetyChecker, rest_tolerance
 from neuroplan.problems import HorizonProblem, ProblemData
 from neuroplan.results import compute_metrics
 from neuroplan.solvers.ipopt import IpoptSolver
@@ -65,7 +65,7 @@ def _setup(terrain: str, vehicle: str, start: int):
     T = terrain_from_resolved(c)
     V = make_vehicle(vehicle_from_resolved(c))
     route = plan_route(T, V, c["geometry"], start)
-    checker = SafetyChecker(V, T, c["procedure"]["dense_samples"], rest_tol=2.0 * float(c["cno"]["feas_tol"]),
+    checker = SafetyChecker(V, T, c["procedure"]["dense_samples"], rest_tol=rest_tolerance(c),
                             bound_tol=float(c["cno"]["feas_tol"]))
     return c, V, route, checker
 

@@ -297,3 +297,47 @@ def test_zero_bounds_are_held_to_the_node_checks_allowance(kind):
         gg = g0.copy()
         gg[0, np.flatnonzero(~P.exact_g)[0]] = 0.5 * tol  # a tolerance-inside row: weight 1
         assert P.violation(gg, h0)[0] == pytest.approx(0.5 * tol)
+
+
+@pytest.mark.parametrize("kind", ["navigate", "terminal"])
+def test_end_rows_feasible_to_the_tolerance_pass_the_rest_test(kind):
+    """(4e) at node K, as the problem writes it (equalities, the surge's one-sided band, the
+    sway's |v_K| <= 0.005 of SPEC): every end state whose rows hold to cno.feas_tol passes the
+    Procedure's rest test (SPEC §3 rev. 2: a point feasible to the tolerance is accepted), and
+    the state just beyond each bound does not hold them. Measured before the tolerance was
+    taken inside the sway's rows: world w069, ASV, a plan feasible to 6.3e-7 ended at
+    |v_K| = 0.0050001 m/s and was rejected "not at rest"."""
+    import casadi as ca
+
+    from neuroplan.config import load_terrain
+    from neuroplan.planners.procedure import SafetyChecker, rest_tolerance
+    tol = float(D["cno"]["feas_tol"])
+    resolved = {"cno": D["cno"], "problem": D["problem"]}
+    for vname in ("uwv", "asv"):
+        V = _short(vname, K=4)
+        P = HorizonProblem(V, dict(D["problem"], jit=False), D["geometry"]["beta"], kind)
+        z = ca.SX.sym("z", V.nx)
+        q = P._unpack(ca.SX.sym("p", P.n_param))
+        _, _, g_term, h_eq, _, _ = P._terminal([z[i] for i in range(V.nx)], q)
+        # with the node row of a zero bound (the ASV's u_K >= 0), held to ZERO_BOUND_TOL
+        zero_j = [j for j in range(V.nv) if V.nu_min[j] == 0.0]
+        rows = ca.Function("rows", [z], [ca.vertcat(*g_term, *[-z[3 + j] / V.nu_scale[j] for j in zero_j]),
+                                         ca.vertcat(*h_eq)])
+        checker = SafetyChecker(V, load_terrain("quick"), 2, rest_tol=rest_tolerance(resolved), bound_tol=tol)
+        s = V.nu_scale
+        # candidate end velocities: each velocity at, just inside and just beyond every value
+        # where a row or the rest test switches (0, rest_band, feas_tol, the sway's 0.005)
+        edges = sorted({0.0, float(D["problem"]["rest_band"]), tol, 2 * tol, 2.5 * tol}
+                       | {t / s[j] for j, t in V.terminal_tol})
+        vals = sorted({e * f for e in edges for f in (1 - 1e-6, 1.0, 1 + 1e-6)} | {-e for e in edges} | {e + tol for e in edges})
+        n_feasible = 0
+        rng = np.random.default_rng(0)
+        for _ in range(400):
+            nu = rng.choice(vals, V.nv) * s
+            g, h = (np.asarray(a, float).ravel() for a in rows(np.concatenate([np.zeros(3), nu])))
+            zero = np.arange(g.size) >= len(g_term)
+            ok = np.all(g[~zero] <= tol) and np.all(g[zero] <= 1e-9) and np.all(np.abs(h) <= tol)
+            if ok:
+                n_feasible += 1
+                assert checker.rest_reason(nu) == "", (vname, kind, nu / s)
+        assert n_feasible >= 5

@@ -130,7 +130,12 @@ class SafetyChecker:
             d = shapely.distance(shapely.points(xy), self.union)
             if np.any(d < fp):
                 return "collision"
-        end = states[-1, 3:]
+        return self.rest_reason(states[-1, 3:])
+
+    def rest_reason(self, end: np.ndarray) -> str:
+        """'' if the velocities ``end`` at a plan's end are at rest ((4e): within rest_tol of
+        their scale, SPEC's |v_K| <= 0.005 for the ASV's sway), else "not at rest"."""
+        V = self.V
         for j in V.rest_equal:
             if abs(end[j]) > self.rest_tol * V.nu_scale[j]:
                 return "not at rest"
@@ -138,6 +143,16 @@ class SafetyChecker:
             if abs(end[j]) > tol:
                 return "not at rest"
         return ""
+
+
+def rest_tolerance(resolved: dict) -> float:
+    """The rest test's tolerance on a plan's end (relative to each velocity's scale): what a
+    point feasible to ``cno.feas_tol`` can leave of (4e) (SPEC §3: such a point must pass the
+    acceptance test). An equality nu_K = 0 leaves feas_tol; a velocity at rest on its bound
+    (the ASV's surge, 0 <= u_K / s <= ``problem.rest_band``) up to rest_band + feas_tol.
+    Twice feas_tol at least, as before ``rest_band`` counted."""
+    tol = float(resolved["cno"]["feas_tol"])
+    return max(2.0 * tol, float(resolved["problem"]["rest_band"]) + tol)
 
 
 def cells_data(cells) -> tuple[list[np.ndarray], list[np.ndarray], int]:
@@ -200,7 +215,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     prob_term = shared_problem(resolved, V, "terminal", max_facets)
     solvers = {"navigate": solver_factory(prob_nav), "terminal": solver_factory(prob_term)}
     budget = float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp" else float(resolved["ipopt"]["budget_s"])
-    checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=2.0 * float(resolved["cno"]["feas_tol"]),
+    checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=rest_tolerance(resolved),
                             bound_tol=float(resolved["cno"]["feas_tol"]))
     beta = float(gcfg["beta"])
     feas_tol = float(resolved["cno"]["feas_tol"])

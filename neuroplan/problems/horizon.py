@@ -340,8 +340,12 @@ class HorizonProblem:
             f_rest = c["xi_h"] * (ca.sqrt(dx * dx + dy * dy + c["eps_h"] ** 2) - (dx * ca.cos(psiK) + dy * ca.sin(psiK)))
         g_term = []
         for j, tol in V.terminal_tol:
-            # (4e) |nu_Kj| <= tol (exact at node K: the margin of the solvers keeps it)
-            g_term += [(z[3 + j] - tol) / s[j], (-z[3 + j] - tol) / s[j]]
+            # (4e) |nu_Kj| <= tol with the feasibility tolerance inside (bound_tolerance, of s_j,
+            # like the node rows of (4c)): a point feasible to it keeps SPEC's |v_K| <= 0.005
+            # exactly, which the Procedure's rest test checks (measured on world w069, ASV: a
+            # plan feasible to 6.3e-7 ended at |v_K| = 0.0050001 and was rejected "not at rest")
+            bt = self.btol if tol > 0 else 0.0
+            g_term += [(z[3 + j] - tol) / s[j] + bt, (-z[3 + j] - tol) / s[j] + bt]
         band = self.band
         for j in self.on_bound:
             g_term.append((z[3 + j] / s[j] - band) if V.nu_min[j] == 0.0 else (-z[3 + j] / s[j] - band))

@@ -20,11 +20,15 @@ Each model keeps its multipliers (lam, mu) from one run to the next (a warm dual
 model that has not reached its equilibrium within a run's budget of Euler steps
 (``neuro.max_steps``) is not re-seeded: it carries on from its state in the next run (step
 2 runs every model *to its equilibrium*; the budget only bounds one run). At the end the
-best model alone is polished in the metric ``cno.polish_metric`` (default newton, the exact
+best model is polished in the metric ``cno.polish_metric`` (default newton, the exact
 Hessian of the Lagrangian) (``cno.polish_steps`` more Euler steps at most, until its whole
 state has settled: KKT residual, primal and dual velocity and its last step all within
-``neuro.tol``), and a best point whose model never converged gives way to the best
-converged one unless it is better by more than 1e-3.
+``neuro.tol``), batched with up to ``cno.polish_candidates`` - 1 models of the last round
+whose objective is lower than the best's (by more than 1e-3, relative) and whose violation
+is within ``cno.polish_viol``: such a model, closing in on a better KKT point but not yet
+feasible to ``feas_tol``, is taken if its polish settles feasible at a lower fitness. A
+best point whose model never converged gives way to the best converged one unless it is
+better by more than 1e-3.
 """
 
 from __future__ import annotations
