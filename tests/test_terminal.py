@@ -98,6 +98,9 @@ def test_at_rest_inside_the_goal_tolerance_the_vehicle_holds(hold):
     V = make_vehicle(load_vehicle("asv"))
     phases = out.steps["phase"].to_numpy(str)
     if hold:
+        from neuroplan.planners.common import PHASE_HOLD
+        from neuroplan.results.io import PHASE_HOLD as READ_HOLD
+        assert PHASE_HOLD == READ_HOLD == "hold"  # the writer's name is the readers'
         assert solver.calls == 0 and (phases == "hold").all() and len(phases) == 1
         z = out.trajectory[list(V.state_names)].to_numpy(float)
         assert np.all(z == z[0])  # at rest, held: not a row moves

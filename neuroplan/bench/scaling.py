@@ -143,8 +143,8 @@ def end_to_end(cases=(("a", "uwv", 0), ("d", "asv", 0)), log=print, settings: di
     """Wall time of full NDP runs (Procedure 1 with CNO, default settings), one per vehicle; the
     steps, solve times and accepted fraction are the planning steps' (hold steps solve nothing)."""
     from ..config import case_seed
-    from ..planners.common import PHASE_HOLD
     from ..planners.procedure import run_procedure
+    from ..results.io import PHASE_HOLD
     from ..solvers import make_solver_factory
     rows = []
     for terrain, vehicle, start in cases:

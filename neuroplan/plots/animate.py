@@ -54,6 +54,7 @@ from matplotlib.patches import Polygon as MplPolygon
 
 from ..config import ConfigError, data_root, read_yaml
 from ..results import read_run
+from ..results.io import PHASE_HOLD
 from ..results.plans import read_plans
 from .tables import routes_for_config
 from .terrains import INFLATED_COLOR, OBSTACLE_COLOR, check_output_file, draw_terrain
@@ -327,9 +328,9 @@ class _Animator:
         t = float(P["t"][s])
         phase = str(P["phase"][s])
         where = f"waypoint {wp}/{N}" if phase == "navigation" else "terminal (goal)"
-        solve = "no solve" if phase == "hold" else f"solve {float(P['solve_time_s'][s]):.3f} s"
+        solve = "no solve" if phase == PHASE_HOLD else f"solve {float(P['solve_time_s'][s]):.3f} s"
         line1 = f"t = {t:6.1f} s   step {s + 1}/{S}   {where}   {solve}"
-        if phase == "hold":
+        if phase == PHASE_HOLD:
             line2 = "the backup rests at the goal: held, (5) not solved again"
         elif bool(P["accepted"][s]):
             line2 = ("chosen rollout (admissible)" if d.planner == "dsp" else

@@ -66,6 +66,7 @@ from ..results import (
     is_complete,
     read_run,
 )
+from ..results.io import PHASE_HOLD, PHASE_TERMINAL
 from ..world.worlds import bottleneck_m, difficulty, family_of
 
 SUMMARY_DIR = "worlds-summary"
@@ -176,7 +177,7 @@ def classify_run(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame, me
     phase = str(steps["phase"].iloc[-1]) if len(steps) else ""
     where = (f"in the terminal phase {float(metrics.get('final_position_error_m', math.nan)):.3f} m and "
              f"{float(metrics.get('final_heading_error_rad', math.nan)):.2f} rad from the goal"
-             if phase in ("terminal", "hold") else f"waypoint {wp_last} of {n_wp}, {phi_end:.2f} m of route left")
+             if phase in (PHASE_TERMINAL, PHASE_HOLD) else f"waypoint {wp_last} of {n_wp}, {phi_end:.2f} m of route left")
     win = f"in the last {min(W, t_end - float(t[0])):g} s ({n} steps)"
     frac = float(settings["failure_fraction"])
     if n and rejected.mean() >= frac:

@@ -72,6 +72,10 @@ STEPS_COLUMNS: tuple[str, ...] = (
 )
 PHASE_NAVIGATION = "navigation"
 PHASE_TERMINAL = "terminal"
+#: written by the Procedure (planners.common.PHASE_HOLD, the writer's name for it: the verifier
+#: and the figures, which read steps.csv, may not import planners; tests/test_terminal.py checks
+#: the two agree)
+PHASE_HOLD = "hold"
 #: fine-integration points per trajectory row interval (SPEC §5)
 DENSE_PER_ROW = 10
 

@@ -201,11 +201,8 @@ class CNO:
             pfit_ = float(pfits[0])
             # taken if it converged to a point no worse than 1e-3 (relative), or improved
             near = pfit_ <= gfit + 1e-3 * max(1.0, abs(gfit))
-            take = None
-            if pfit_ <= gfit or (near and pr.converged[0] and pr.violation[0] <= self.feas_tol):
-                take, gfit_new = 0, pfit_
-            else:
-                gfit_new = gfit
+            take = 0 if pfit_ <= gfit or (near and pr.converged[0] and pr.violation[0] <= self.feas_tol) else None
+            gfit_new = pfit_ if take == 0 else gfit
             # a polished candidate is taken only if it settled, feasible, at a lower fitness
             for j in range(1, len(pfits)):
                 if pr.converged[j] and pr.violation[j] <= self.feas_tol and pfits[j] < gfit_new:
