@@ -167,6 +167,22 @@ def worlds(n: str = typer.Option("100", "--n", help="number of worlds (1-10000)"
     raise typer.Exit(code)
 
 
+@app.command()
+def replay(run_dirs: list[Path] = typer.Argument(..., help="ndp or ipopt run folders (or experiment folders)"),
+           solver: Optional[str] = typer.Option(None, "--solver", help="the other solver: ndp or ipopt "
+                                                "(default: the one the run did not use)"),
+           out: Path = typer.Option(Path("results") / "replay", "--out", help="output folder: <run_id>.csv per "
+                                    "run and summary.csv")) -> None:
+    """Re-run a run's Procedure 1 and solve each of its horizon problems with the other solver too:
+    is a planner's slower run a worse solve, or the same solves parting elsewhere?"""
+    from .bench.replay import replay_command
+    try:
+        code = replay_command(run_dirs, solver, out)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
 @app.command("worlds-summary")
 def worlds_summary(exp_dir: Path = typer.Argument(..., help="experiment or sweep folder, e.g. results/worlds-sweep")) -> None:
     """Summarise a sweep over many worlds: success against difficulty, arrival ratios, fallbacks,

@@ -1,0 +1,192 @@
+"""``neuroplan replay``: a run's own horizon problems solved again by the other planner's solver.
+
+The bench compares solvers on a bank of recorded problems; this compares them along one run.
+:func:`replay_run` runs Procedure 1 again from a run folder's resolved ``config.yaml`` with the
+run's own solver and random stream, so it executes what the run executed (checked: the
+trajectory and the objectives of steps.csv come out identical, ``reproduced``; a run made by
+other code may part from them, and then every row still compares the two solvers on the
+problems the replay posed). At every step that solves a problem, the other planner's solver
+(``ndp``: CNO; ``ipopt``: the IPOPT planner's warm-started IPOPT) solves the same problem
+(the same parameter vector and warm starts), with its own budget and a random stream of
+its own (so the run's stream is untouched), and its plan is put to Procedure 1's acceptance
+test at the same state. Nothing the other solver returns is executed.
+
+What this tells a user: whether a run's solver found worse plans than the alternative on
+the run's own problems, or as good ones and the runs parted for another reason (two local
+optima of J, one nearer the goal). ``steps.csv`` of the replay, one row per solving step:
+``t, phase, waypoint``, the run's ``accepted, objective, feasible, solve_time_s`` and the
+other solver's ``other_accepted, other_reason, other_objective, other_feasible,
+other_solve_time_s``, and ``gap`` = (objective - other_objective) / max(|other_objective|, 1)
+where both plans pass the acceptance test (positive: the other solver's plan is better).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..config import ConfigError, case_seed, terrain_from_resolved, vehicle_from_resolved
+from ..planners.acceptance import acceptance_reason
+from ..planners.common import PHASE_HOLD
+from ..planners.procedure import SafetyChecker, rest_tolerance, run_procedure
+from ..results.io import read_run
+from ..solvers import make_solver_factory
+from ..vehicles import make_vehicle
+
+#: the planners whose runs solve horizon problems, and so can be replayed
+SOLVING_PLANNERS = ("ndp", "ipopt")
+#: relative objective difference below which two plans count as equally good
+SAME_REL = 1e-3
+
+STEP_COLUMNS = ("t", "phase", "waypoint", "accepted", "objective", "feasible", "solve_time_s",
+                "other_accepted", "other_reason", "other_objective", "other_feasible", "other_solve_time_s", "gap")
+
+
+@dataclass
+class Replay:
+    run_id: str
+    planner: str
+    other: str
+    steps: pd.DataFrame  # STEP_COLUMNS
+    reproduced: bool  # the replay executed the run's trajectory and objectives exactly
+
+    def summary(self) -> dict:
+        """One row of the summary table (counts over the solving steps)."""
+        s = self.steps
+        both = s["accepted"].to_numpy(bool) & s["other_accepted"].to_numpy(bool)
+        gap = s["gap"].to_numpy(float)
+        return {"run_id": self.run_id, "planner": self.planner, "other": self.other, "reproduced": self.reproduced,
+                "steps": int(len(s)), "accepted": int(s["accepted"].sum()), "other_accepted": int(s["other_accepted"].sum()),
+                "other_better": int(np.sum(both & (gap > SAME_REL))), "same": int(np.sum(both & (np.abs(gap) <= SAME_REL))),
+                "run_better": int(np.sum(both & (gap < -SAME_REL))),
+                "largest_gap": float(np.max(gap[both])) if both.any() else float("nan"),
+                "solve_time_median_s": float(np.median(s["solve_time_s"])) if len(s) else float("nan"),
+                "other_solve_time_median_s": float(np.median(s["other_solve_time_s"])) if len(s) else float("nan")}
+
+
+def _other_config(resolved: dict, other: str) -> dict:
+    out = copy.deepcopy(resolved)
+    out["run"]["planner"] = other
+    return out
+
+
+def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
+    """Replay one complete run folder of an ``ndp`` or ``ipopt`` run with ``other`` (default:
+    the other of the two) beside its own solver (module docstring). ``ConfigError`` for a
+    folder that is not such a run or an unknown solver."""
+    run = read_run(run_dir)
+    resolved = run.config
+    planner = str(resolved["run"].get("planner"))
+    cfg_file = Path(run_dir) / "config.yaml"
+    if planner not in SOLVING_PLANNERS:
+        raise ConfigError(cfg_file, "run.planner", f"{planner!r} solves no horizon problems (replay needs ndp or ipopt)")
+    if other is None:
+        other = "ipopt" if planner == "ndp" else "ndp"
+    if other not in SOLVING_PLANNERS:
+        raise ConfigError(None, "--solver", f"{other!r} is not a horizon-problem solver (expected ndp or ipopt)")
+    other_cfg = _other_config(resolved, other)
+    own, alt = make_solver_factory(resolved), make_solver_factory(other_cfg)
+    alt_budget = float(other_cfg["cno"]["budget_s"] if other == "ndp" else other_cfg["ipopt"]["budget_s"])
+    # the other solver's stream: its own, seeded by the case (the run's stream stays the run's)
+    alt_rng = np.random.default_rng(np.random.SeedSequence(case_seed(resolved).entropy, spawn_key=(1,)))
+    problems: dict = {}
+    pending: list = []
+
+    class Pair:
+        def __init__(self, prob):
+            problems[prob.kind] = prob
+            self.own, self.alt = own(prob), alt(prob)
+
+        def solve(self, pvec, warm, rng, budget_s, record=False):
+            # the other solver first, on copies of the warm starts and with its own stream: the
+            # run's solver then gets exactly what it got in the run, even if the other one raises
+            t0 = time.perf_counter()
+            try:
+                with np.errstate(all="ignore"):
+                    o = self.alt.solve(np.array(pvec, float), [np.array(w, float) for w in warm], alt_rng, alt_budget, False)
+                x, feas, failure = o.x, bool(o.feasible), o.failure
+            except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
+                x, feas, failure = None, False, f"solver error: {type(exc).__name__}"
+            entry = {"x": x, "feasible": feas, "failure": failure, "time": time.perf_counter() - t0, "own_feasible": False}
+            pending.append(entry)
+            out = self.own.solve(pvec, warm, rng, budget_s, record)
+            entry["own_feasible"] = bool(out.feasible)
+            return out
+
+    V = make_vehicle(vehicle_from_resolved(resolved))
+    checker = SafetyChecker(V, terrain_from_resolved(resolved), resolved["procedure"]["dense_samples"],
+                            rest_tol=rest_tolerance(resolved), bound_tol=float(resolved["cno"]["feas_tol"]))
+    pcfg, beta = resolved["problem"], float(resolved["geometry"]["beta"])
+    feas_tol = float(resolved["cno"]["feas_tol"])
+    rows: list[dict] = []
+
+    def hook(info):
+        e = pending.pop()
+        ctx, z = info["ctx"], info["z"]
+        prob = problems[ctx.kind]
+        if e["x"] is None or not np.all(np.isfinite(e["x"])):
+            reason, obj = e["failure"] or "solver failed", float("nan")
+        else:
+            x = np.clip(e["x"], -1.0, 1.0)
+            obj = float(prob.objective(x, info["pvec"]))
+            if not e["feasible"]:
+                reason = e["failure"] or "infeasible"
+            else:
+                taus = prob.taus(x)
+                reason = acceptance_reason(ctx, checker, z, taus, V.rollout(z, taus), pcfg, beta, feas_tol)
+        rows.append({"other_accepted": not reason, "other_reason": reason, "other_objective": obj,
+                     "other_feasible": e["feasible"], "other_solve_time_s": e["time"], "feasible": e["own_feasible"]})
+
+    out = run_procedure(resolved, Pair, np.random.default_rng(case_seed(resolved)), step_hook=hook)
+    st = out.steps[out.steps["phase"].astype(str) != PHASE_HOLD].reset_index(drop=True)
+    steps = pd.concat([st[["t", "phase", "waypoint", "accepted", "objective", "solve_time_s"]],
+                       pd.DataFrame(rows)], axis=1)
+    both = steps["accepted"].to_numpy(bool) & steps["other_accepted"].to_numpy(bool)
+    j, jo = steps["objective"].to_numpy(float), steps["other_objective"].to_numpy(float)
+    steps["gap"] = np.where(both, (j - jo) / np.maximum(np.abs(jo), 1.0), np.nan)
+    steps = steps[list(STEP_COLUMNS)]
+    saved = run.steps
+    same_traj = (out.trajectory.shape == run.trajectory.shape
+                 and np.array_equal(out.trajectory.to_numpy(float), run.trajectory.to_numpy(float), equal_nan=True))
+    a = pd.to_numeric(saved["objective"], errors="coerce").to_numpy(float)
+    b = pd.to_numeric(out.steps["objective"], errors="coerce").to_numpy(float)
+    same_obj = a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+    return Replay(Path(run_dir).name, planner, other, steps, same_traj and same_obj)
+
+
+def replay_command(paths: list[Path], other: str | None, out: Path) -> int:
+    """``neuroplan replay``: replay every ndp/ipopt run named by ``paths`` (run or experiment
+    folders), write ``out/<run_id>.csv`` per run and ``out/summary.csv``, print the summary."""
+    from ..verify import collect_run_dirs
+    dirs = collect_run_dirs(list(paths))
+    runs = []
+    for d in dirs:  # bad input is refused before anything is solved or written
+        r = read_run(d)
+        p = str(r.config["run"].get("planner"))
+        if p in SOLVING_PLANNERS:
+            runs.append(d)
+        elif len(dirs) == 1:
+            raise ConfigError(Path(d) / "config.yaml", "run.planner", f"{p!r} solves no horizon problems (replay needs ndp or ipopt)")
+    if other is not None and other not in SOLVING_PLANNERS:
+        raise ConfigError(None, "--solver", f"{other!r} is not a horizon-problem solver (expected ndp or ipopt)")
+    if not runs:
+        raise ConfigError(paths[0], "run_dir", "no ndp or ipopt runs to replay")
+    out = Path(out)
+    summary = []
+    for d in runs:
+        rep = replay_run(d, other)
+        out.mkdir(parents=True, exist_ok=True)
+        rep.steps.to_csv(out / f"{Path(d).name}.csv", index=False, float_format=None)
+        summary.append(rep.summary())
+    table = pd.DataFrame(summary)
+    table.to_csv(out / "summary.csv", index=False)
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(table.drop(columns=["planner"]).to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    print(f"{len(runs)} run(s) replayed; {int((~table['reproduced']).sum())} did not reproduce their run; "
+          f"wrote {out}")
+    return 0

@@ -1,0 +1,96 @@
+"""`neuroplan replay`: a run re-run with its own solver and stream, each problem solved by the other solver too."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from neuroplan.bench.replay import STEP_COLUMNS, replay_run
+from neuroplan.config import load_experiment
+from neuroplan.experiments.driver import expand_cases, run_case
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "neuroplan.cli", *args], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """The quick terrain's UWV case under the IPOPT planner, NDP and DSP (run folders)."""
+    tmp = tmp_path_factory.mktemp("replay")
+    cfg = yaml.safe_load((ROOT / "configs" / "quick.yaml").read_text())
+    cfg.update(vehicles=["uwv"], planners=["ipopt", "ndp", "dsp"], output=str(tmp / "results"))
+    path = tmp / "quick.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    out = {}
+    for case in expand_cases(load_experiment(path)):
+        m = run_case(case, str(tmp / "runs"))
+        out[case["run"]["planner"]] = tmp / "runs" / m["run_id"]
+    return out
+
+
+def _solving_steps(run_dir: Path) -> pd.DataFrame:
+    st = pd.read_csv(run_dir / "steps.csv")
+    return st[st["phase"] != "hold"].reset_index(drop=True)
+
+
+def test_replay_against_its_own_solver_gives_the_runs_plans(runs):
+    # IPOPT is deterministic: the same problem and warm starts give the same plan, so a replay
+    # of an IPOPT run against IPOPT must find, at every step, the run's objective and verdict
+    rep = replay_run(runs["ipopt"], "ipopt")
+    st = _solving_steps(runs["ipopt"])
+    assert rep.reproduced
+    assert tuple(rep.steps.columns) == STEP_COLUMNS and len(rep.steps) == len(st) > 3
+    np.testing.assert_array_equal(rep.steps["objective"].to_numpy(float), st["objective"].to_numpy(float))
+    np.testing.assert_array_equal(rep.steps["other_objective"].to_numpy(float), st["objective"].to_numpy(float))
+    assert list(rep.steps["other_accepted"]) == list(st["accepted"].astype(bool))
+    s = rep.summary()
+    assert s["other_better"] == 0 and s["run_better"] == 0 and s["same"] == int(st["accepted"].sum())
+
+
+def test_replay_of_an_ndp_run_reproduces_it_and_judges_ipopts_plans(runs):
+    rep = replay_run(runs["ndp"])  # the other solver by default: IPOPT
+    st = _solving_steps(runs["ndp"])
+    assert rep.other == "ipopt" and rep.reproduced
+    np.testing.assert_array_equal(rep.steps["objective"].to_numpy(float), st["objective"].to_numpy(float))
+    assert list(rep.steps["accepted"]) == list(st["accepted"].astype(bool))
+    assert np.isfinite(rep.steps["other_objective"]).all()
+    both = rep.steps["accepted"] & rep.steps["other_accepted"]
+    assert both.any()
+    gap = rep.steps["gap"].to_numpy(float)
+    assert np.isfinite(gap[both.to_numpy()]).all() and np.isnan(gap[~both.to_numpy()]).all()
+    # an accepted plan has passed the Procedure's own test: rejected ones name their reason
+    assert (rep.steps.loc[~rep.steps["other_accepted"], "other_reason"].str.len() > 0).all()
+
+
+def test_replay_of_a_run_made_by_other_code_says_so(runs, tmp_path):
+    import shutil
+    d = tmp_path / runs["ipopt"].name
+    shutil.copytree(runs["ipopt"], d)
+    traj = pd.read_csv(d / "trajectory.csv")
+    traj.loc[len(traj) // 2, "x"] += 1e-6  # as if another version of the planner had made it
+    traj.to_csv(d / "trajectory.csv", index=False)
+    assert not replay_run(d, "ipopt").reproduced
+
+
+def test_cli_writes_the_table_and_refuses_bad_input(runs, tmp_path):
+    out = tmp_path / "rp"
+    p = _cli("replay", str(runs["ndp"]), "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert (out / f"{runs['ndp'].name}.csv").is_file() and (out / "summary.csv").is_file()
+    assert "1 run(s) replayed; 0 did not reproduce their run" in p.stdout
+    for args, fragment in [((str(runs["dsp"]),), "run.planner"), ((str(runs["ndp"]), "--solver", "slsqp"), "--solver"),
+                           ((str(tmp_path / "nope"),), "does not exist")]:
+        bad = tmp_path / "bad"
+        p = _cli("replay", *args, "--out", str(bad))
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and fragment in lines[0], p.stderr
+        assert not bad.exists()
