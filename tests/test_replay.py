@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from neuroplan.bench.replay import STEP_COLUMNS, replay_run
+from neuroplan.bench.replay import STEP_COLUMNS, Replay, replay_run
 from neuroplan.config import load_experiment
 from neuroplan.experiments.driver import expand_cases, run_case
 
@@ -71,14 +71,34 @@ def test_replay_of_an_ndp_run_reproduces_it_and_judges_ipopts_plans(runs):
     assert (rep.steps.loc[~rep.steps["other_accepted"], "other_reason"].str.len() > 0).all()
 
 
-def test_replay_of_a_run_made_by_other_code_says_so(runs, tmp_path):
+def test_the_other_solver_leaves_the_runs_stream_alone(runs):
+    # CNO beside CNO: had the other one drawn from the run's generator, the run's own CNO
+    # would get other random starts and the replay would part from the run
+    rep = replay_run(runs["ndp"], "ndp")
+    assert rep.reproduced and rep.other == "ndp"
+    np.testing.assert_array_equal(rep.steps["objective"].to_numpy(float),
+                                  _solving_steps(runs["ndp"])["objective"].to_numpy(float))
+
+
+@pytest.mark.parametrize("what", ["trajectory", "objective"])
+def test_replay_of_a_run_made_by_other_code_says_so(runs, tmp_path, what):
     import shutil
     d = tmp_path / runs["ipopt"].name
     shutil.copytree(runs["ipopt"], d)
-    traj = pd.read_csv(d / "trajectory.csv")
-    traj.loc[len(traj) // 2, "x"] += 1e-6  # as if another version of the planner had made it
-    traj.to_csv(d / "trajectory.csv", index=False)
+    name, col = ("trajectory.csv", "x") if what == "trajectory" else ("steps.csv", "objective")
+    df = pd.read_csv(d / name)
+    df.loc[1, col] += 1e-6  # as if another version of the planner had made it
+    df.to_csv(d / name, index=False)
     assert not replay_run(d, "ipopt").reproduced
+
+
+def test_summary_counts_which_solver_planned_better():
+    steps = pd.DataFrame({"accepted": [True, True, True, False, True], "other_accepted": [True, True, True, True, False],
+                          "gap": [0.5, -0.2, 1e-4, np.nan, np.nan], "solve_time_s": [0.1] * 5,
+                          "other_solve_time_s": [0.2] * 5})
+    s = Replay("r", "ndp", "ipopt", steps, True).summary()
+    assert (s["other_better"], s["same"], s["run_better"]) == (1, 1, 1)
+    assert (s["accepted"], s["other_accepted"], s["largest_gap"]) == (4, 4, 0.5)
 
 
 def test_cli_writes_the_table_and_refuses_bad_input(runs, tmp_path):
@@ -87,10 +107,19 @@ def test_cli_writes_the_table_and_refuses_bad_input(runs, tmp_path):
     assert p.returncode == 0, p.stderr
     assert (out / f"{runs['ndp'].name}.csv").is_file() and (out / "summary.csv").is_file()
     assert "1 run(s) replayed; 0 did not reproduce their run" in p.stdout
+    import shutil
+    old = tmp_path / "old" / runs["ndp"].name  # a run folder of another version: a key it lacks
+    shutil.copytree(runs["ndp"], old)
+    cfg = yaml.safe_load((old / "config.yaml").read_text())
+    del cfg["cno"]["polish_viol"]
+    (old / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
     for args, fragment in [((str(runs["dsp"]),), "run.planner"), ((str(runs["ndp"]), "--solver", "slsqp"), "--solver"),
-                           ((str(tmp_path / "nope"),), "does not exist")]:
+                           ((str(tmp_path / "nope"),), "does not exist"), ((str(runs["ndp"]), str(old)), "cno.polish_viol"),
+                           ((str(runs["ndp"]), "--out", str(a_file)), "--out")]:
         bad = tmp_path / "bad"
-        p = _cli("replay", *args, "--out", str(bad))
+        p = _cli("replay", *args, "--out", str(bad)) if "--out" not in args else _cli("replay", *args)
         lines = p.stderr.strip().splitlines()
         assert p.returncode == 2 and len(lines) == 1 and fragment in lines[0], p.stderr
-        assert not bad.exists()
+        assert not bad.exists() and a_file.read_text() == "x"

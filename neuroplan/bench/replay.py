@@ -9,12 +9,17 @@ problems the replay posed). At every step that solves a problem, the other plann
 (``ndp``: CNO; ``ipopt``: the IPOPT planner's warm-started IPOPT) solves the same problem
 (the same parameter vector and warm starts), with its own budget and a random stream of
 its own (so the run's stream is untouched), and its plan is put to Procedure 1's acceptance
-test at the same state. Nothing the other solver returns is executed.
+test at the same state. Nothing the other solver returns is executed. The other solver's
+settings are those of the run's config.yaml (its ``cno`` or ``ipopt`` section, resolved with
+the run). Both solvers stop on wall-clock budgets too: a step where the run's solver ran out
+of its budget (steps.csv ``timed_out``) depends on the machine's speed, and a replay through
+it may part from the run.
 
 What this tells a user: whether a run's solver found worse plans than the alternative on
 the run's own problems, or as good ones and the runs parted for another reason (two local
-optima of J, one nearer the goal). ``steps.csv`` of the replay, one row per solving step:
-``t, phase, waypoint``, the run's ``accepted, objective, feasible, solve_time_s`` and the
+optima of J, one nearer the goal). ``<run_id>.csv`` of the replay, one row per solving step:
+``t, phase, waypoint``, the run's ``accepted, objective, feasible, solve_time_s`` (its own
+solve alone, timed in the replay) and the
 other solver's ``other_accepted, other_reason, other_objective, other_feasible,
 other_solve_time_s``, and ``gap`` = (objective - other_objective) / max(|other_objective|, 1)
 where both plans pass the acceptance test (positive: the other solver's plan is better).
@@ -69,6 +74,24 @@ class Replay:
                 "other_solve_time_median_s": float(np.median(s["other_solve_time_s"])) if len(s) else float("nan")}
 
 
+#: the sections of a resolved run config that Procedure 1 and both solvers read
+READ_SECTIONS = ("geometry", "problem", "procedure", "neuro", "cno", "ipopt")
+
+
+def _check_run_config(resolved: dict, cfg_file: Path) -> None:
+    """``ConfigError`` naming the first key that today's Procedure or solvers read and the run's
+    config.yaml lacks (a run folder made by another version of neuroplan)."""
+    from ..config import load_defaults
+    defaults = load_defaults()
+    for sec in READ_SECTIONS:
+        have = resolved.get(sec)
+        if not isinstance(have, dict):
+            raise ConfigError(cfg_file, sec, "missing or not a mapping (a run folder made by another version?)")
+        for key in defaults.get(sec, {}):
+            if key not in have:
+                raise ConfigError(cfg_file, f"{sec}.{key}", "missing (a run folder made by another version?)")
+
+
 def _other_config(resolved: dict, other: str) -> dict:
     out = copy.deepcopy(resolved)
     out["run"]["planner"] = other
@@ -89,6 +112,7 @@ def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
         other = "ipopt" if planner == "ndp" else "ndp"
     if other not in SOLVING_PLANNERS:
         raise ConfigError(None, "--solver", f"{other!r} is not a horizon-problem solver (expected ndp or ipopt)")
+    _check_run_config(resolved, cfg_file)
     other_cfg = _other_config(resolved, other)
     own, alt = make_solver_factory(resolved), make_solver_factory(other_cfg)
     alt_budget = float(other_cfg["cno"]["budget_s"] if other == "ndp" else other_cfg["ipopt"]["budget_s"])
@@ -109,12 +133,15 @@ def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
             try:
                 with np.errstate(all="ignore"):
                     o = self.alt.solve(np.array(pvec, float), [np.array(w, float) for w in warm], alt_rng, alt_budget, False)
-                x, feas, failure = o.x, bool(o.feasible), o.failure
+                x, feas, failure, timed_out = o.x, bool(o.feasible), o.failure, bool(getattr(o, "timed_out", False))
             except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
-                x, feas, failure = None, False, f"solver error: {type(exc).__name__}"
-            entry = {"x": x, "feasible": feas, "failure": failure, "time": time.perf_counter() - t0, "own_feasible": False}
+                x, feas, failure, timed_out = None, False, f"solver error: {type(exc).__name__}", False
+            entry = {"x": x, "feasible": feas, "failure": failure, "timed_out": timed_out,
+                     "time": time.perf_counter() - t0, "own_feasible": False, "own_time": float("nan")}
             pending.append(entry)
+            t1 = time.perf_counter()
             out = self.own.solve(pvec, warm, rng, budget_s, record)
+            entry["own_time"] = time.perf_counter() - t1  # the Procedure's clock holds both solves
             entry["own_feasible"] = bool(out.feasible)
             return out
 
@@ -129,23 +156,28 @@ def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
         e = pending.pop()
         ctx, z = info["ctx"], info["z"]
         prob = problems[ctx.kind]
+        # the verdict and its wording as the Procedure's (procedure.py, "3. acceptance test")
         if e["x"] is None or not np.all(np.isfinite(e["x"])):
-            reason, obj = e["failure"] or "solver failed", float("nan")
+            reason = e["failure"] if e["failure"].startswith("solver error") else "solver failed"
+            obj = float("nan")
         else:
             x = np.clip(e["x"], -1.0, 1.0)
-            obj = float(prob.objective(x, info["pvec"]))
+            obj = float(prob.objective(x, info["pvec"]))  # J does not depend on the parameters' f_scale
             if not e["feasible"]:
-                reason = e["failure"] or "infeasible"
+                reason = ("budget expired, " if e["timed_out"] else "") + (e["failure"] or "infeasible")
             else:
                 taus = prob.taus(x)
                 reason = acceptance_reason(ctx, checker, z, taus, V.rollout(z, taus), pcfg, beta, feas_tol)
         rows.append({"other_accepted": not reason, "other_reason": reason, "other_objective": obj,
-                     "other_feasible": e["feasible"], "other_solve_time_s": e["time"], "feasible": e["own_feasible"]})
+                     "other_feasible": e["feasible"], "other_solve_time_s": e["time"], "feasible": e["own_feasible"],
+                     "own_time": e["own_time"]})
 
     out = run_procedure(resolved, Pair, np.random.default_rng(case_seed(resolved)), step_hook=hook)
     st = out.steps[out.steps["phase"].astype(str) != PHASE_HOLD].reset_index(drop=True)
-    steps = pd.concat([st[["t", "phase", "waypoint", "accepted", "objective", "solve_time_s"]],
-                       pd.DataFrame(rows)], axis=1)
+    cols = ["other_accepted", "other_reason", "other_objective", "other_feasible", "other_solve_time_s", "feasible",
+            "own_time"]
+    steps = pd.concat([st[["t", "phase", "waypoint", "accepted", "objective"]], pd.DataFrame(rows, columns=cols)], axis=1)
+    steps["solve_time_s"] = steps.pop("own_time")
     both = steps["accepted"].to_numpy(bool) & steps["other_accepted"].to_numpy(bool)
     j, jo = steps["objective"].to_numpy(float), steps["other_objective"].to_numpy(float)
     steps["gap"] = np.where(both, (j - jo) / np.maximum(np.abs(jo), 1.0), np.nan)
@@ -161,29 +193,31 @@ def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
 
 def replay_command(paths: list[Path], other: str | None, out: Path) -> int:
     """``neuroplan replay``: replay every ndp/ipopt run named by ``paths`` (run or experiment
-    folders), write ``out/<run_id>.csv`` per run and ``out/summary.csv``, print the summary."""
+    folders; DSP runs inside an experiment folder are skipped), write ``out/<run_id>.csv`` per
+    run and ``out/summary.csv`` once every replay is done, print the summary."""
     from ..verify import collect_run_dirs
+    if other is not None and other not in SOLVING_PLANNERS:
+        raise ConfigError(None, "--solver", f"{other!r} is not a horizon-problem solver (expected ndp or ipopt)")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(out, "--out", "exists and is not a folder")
     dirs = collect_run_dirs(list(paths))
     runs = []
     for d in dirs:  # bad input is refused before anything is solved or written
         r = read_run(d)
         p = str(r.config["run"].get("planner"))
         if p in SOLVING_PLANNERS:
+            _check_run_config(r.config, Path(d) / "config.yaml")
             runs.append(d)
         elif len(dirs) == 1:
             raise ConfigError(Path(d) / "config.yaml", "run.planner", f"{p!r} solves no horizon problems (replay needs ndp or ipopt)")
-    if other is not None and other not in SOLVING_PLANNERS:
-        raise ConfigError(None, "--solver", f"{other!r} is not a horizon-problem solver (expected ndp or ipopt)")
     if not runs:
         raise ConfigError(paths[0], "run_dir", "no ndp or ipopt runs to replay")
-    out = Path(out)
-    summary = []
-    for d in runs:
-        rep = replay_run(d, other)
-        out.mkdir(parents=True, exist_ok=True)
-        rep.steps.to_csv(out / f"{Path(d).name}.csv", index=False, float_format=None)
-        summary.append(rep.summary())
-    table = pd.DataFrame(summary)
+    replays = [replay_run(d, other) for d in runs]
+    out.mkdir(parents=True, exist_ok=True)
+    for rep in replays:
+        rep.steps.to_csv(out / f"{rep.run_id}.csv", index=False)
+    table = pd.DataFrame([rep.summary() for rep in replays])
     table.to_csv(out / "summary.csv", index=False)
     with pd.option_context("display.width", 200, "display.max_columns", 20):
         print(table.drop(columns=["planner"]).to_string(index=False, float_format=lambda v: f"{v:.3g}"))
