@@ -36,10 +36,9 @@ import numpy as np
 import pandas as pd
 
 from ..config import ConfigError, case_seed, terrain_from_resolved, vehicle_from_resolved
-from ..planners.acceptance import acceptance_reason
 from ..planners.common import PHASE_HOLD
-from ..planners.procedure import SafetyChecker, rest_tolerance, run_procedure
-from ..results.io import read_run
+from ..planners.procedure import guarded_solve, plan_verdict, procedure_checker, run_procedure
+from ..results.io import Run, read_run
 from ..solvers import make_solver_factory
 from ..vehicles import make_vehicle
 
@@ -98,21 +97,27 @@ def _other_config(resolved: dict, other: str) -> dict:
     return out
 
 
-def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
-    """Replay one complete run folder of an ``ndp`` or ``ipopt`` run with ``other`` (default:
-    the other of the two) beside its own solver (module docstring). ``ConfigError`` for a
-    folder that is not such a run or an unknown solver."""
-    run = read_run(run_dir)
-    resolved = run.config
-    planner = str(resolved["run"].get("planner"))
-    cfg_file = Path(run_dir) / "config.yaml"
+def _checked(run: Run, other: str | None) -> str:
+    """The other solver for ``run`` (default: the planner it did not use); ``ConfigError`` for
+    a run that solves no horizon problems, an unknown solver or a config.yaml lacking a key."""
+    cfg_file = run.path / "config.yaml"
+    planner = str(run.config["run"].get("planner"))
     if planner not in SOLVING_PLANNERS:
         raise ConfigError(cfg_file, "run.planner", f"{planner!r} solves no horizon problems (replay needs ndp or ipopt)")
-    if other is None:
-        other = "ipopt" if planner == "ndp" else "ndp"
+    other = other if other is not None else ("ipopt" if planner == "ndp" else "ndp")
     if other not in SOLVING_PLANNERS:
         raise ConfigError(None, "--solver", f"{other!r} is not a horizon-problem solver (expected ndp or ipopt)")
-    _check_run_config(resolved, cfg_file)
+    _check_run_config(run.config, cfg_file)
+    return other
+
+
+def replay_run(run_dir: str | Path | Run, other: str | None = None) -> Replay:
+    """Replay one complete run folder (or a :class:`Run` read from one) of an ``ndp`` or
+    ``ipopt`` run with ``other`` (default: the other of the two) beside its own solver (module
+    docstring). ``ConfigError`` for a folder that is not such a run or an unknown solver."""
+    run = run_dir if isinstance(run_dir, Run) else read_run(run_dir)
+    other = _checked(run, other)
+    resolved = run.config
     other_cfg = _other_config(resolved, other)
     own, alt = make_solver_factory(resolved), make_solver_factory(other_cfg)
     alt_budget = float(other_cfg["cno"]["budget_s"] if other == "ndp" else other_cfg["ipopt"]["budget_s"])
@@ -128,16 +133,11 @@ def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
 
         def solve(self, pvec, warm, rng, budget_s, record=False):
             # the other solver first, on copies of the warm starts and with its own stream: the
-            # run's solver then gets exactly what it got in the run, even if the other one raises
+            # run's solver then gets exactly what it got in the run
             t0 = time.perf_counter()
-            try:
-                with np.errstate(all="ignore"):
-                    o = self.alt.solve(np.array(pvec, float), [np.array(w, float) for w in warm], alt_rng, alt_budget, False)
-                x, feas, failure, timed_out = o.x, bool(o.feasible), o.failure, bool(getattr(o, "timed_out", False))
-            except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
-                x, feas, failure, timed_out = None, False, f"solver error: {type(exc).__name__}", False
-            entry = {"x": x, "feasible": feas, "failure": failure, "timed_out": timed_out,
-                     "time": time.perf_counter() - t0, "own_feasible": False, "own_time": float("nan")}
+            o = guarded_solve(self.alt, np.array(pvec, float), [np.array(w, float) for w in warm], alt_rng,
+                              alt_budget, False)
+            entry = {"res": o, "time": time.perf_counter() - t0, "own_feasible": False, "own_time": float("nan")}
             pending.append(entry)
             t1 = time.perf_counter()
             out = self.own.solve(pvec, warm, rng, budget_s, record)
@@ -146,31 +146,20 @@ def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
             return out
 
     V = make_vehicle(vehicle_from_resolved(resolved))
-    checker = SafetyChecker(V, terrain_from_resolved(resolved), resolved["procedure"]["dense_samples"],
-                            rest_tol=rest_tolerance(resolved), bound_tol=float(resolved["cno"]["feas_tol"]))
+    checker = procedure_checker(resolved, V, terrain_from_resolved(resolved))
     pcfg, beta = resolved["problem"], float(resolved["geometry"]["beta"])
     feas_tol = float(resolved["cno"]["feas_tol"])
     rows: list[dict] = []
 
     def hook(info):
         e = pending.pop()
-        ctx, z = info["ctx"], info["z"]
-        prob = problems[ctx.kind]
-        # the verdict and its wording as the Procedure's (procedure.py, "3. acceptance test")
-        if e["x"] is None or not np.all(np.isfinite(e["x"])):
-            reason = e["failure"] if e["failure"].startswith("solver error") else "solver failed"
-            obj = float("nan")
-        else:
-            x = np.clip(e["x"], -1.0, 1.0)
-            obj = float(prob.objective(x, info["pvec"]))  # J does not depend on the parameters' f_scale
-            if not e["feasible"]:
-                reason = ("budget expired, " if e["timed_out"] else "") + (e["failure"] or "infeasible")
-            else:
-                taus = prob.taus(x)
-                reason = acceptance_reason(ctx, checker, z, taus, V.rollout(z, taus), pcfg, beta, feas_tol)
+        prob = problems[info["ctx"].kind]
+        x, _, _, reason = plan_verdict(e["res"], prob, V, info["z"], info["ctx"], checker, pcfg, beta, feas_tol)
+        # J does not depend on the parameters' f_scale: the objective steps.csv reports
+        obj = float(prob.objective(x, info["pvec"])) if x is not None else float("nan")
         rows.append({"other_accepted": not reason, "other_reason": reason, "other_objective": obj,
-                     "other_feasible": e["feasible"], "other_solve_time_s": e["time"], "feasible": e["own_feasible"],
-                     "own_time": e["own_time"]})
+                     "other_feasible": bool(e["res"].feasible), "other_solve_time_s": e["time"],
+                     "feasible": e["own_feasible"], "own_time": e["own_time"]})
 
     out = run_procedure(resolved, Pair, np.random.default_rng(case_seed(resolved)), step_hook=hook)
     st = out.steps[out.steps["phase"].astype(str) != PHASE_HOLD].reset_index(drop=True)
@@ -188,7 +177,7 @@ def replay_run(run_dir: str | Path, other: str | None = None) -> Replay:
     a = pd.to_numeric(saved["objective"], errors="coerce").to_numpy(float)
     b = pd.to_numeric(out.steps["objective"], errors="coerce").to_numpy(float)
     same_obj = a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
-    return Replay(Path(run_dir).name, planner, other, steps, same_traj and same_obj)
+    return Replay(run.run_id, str(resolved["run"]["planner"]), other, steps, same_traj and same_obj)
 
 
 def replay_command(paths: list[Path], other: str | None, out: Path) -> int:
@@ -196,8 +185,6 @@ def replay_command(paths: list[Path], other: str | None, out: Path) -> int:
     folders; DSP runs inside an experiment folder are skipped), write ``out/<run_id>.csv`` per
     run and ``out/summary.csv`` once every replay is done, print the summary."""
     from ..verify import collect_run_dirs
-    if other is not None and other not in SOLVING_PLANNERS:
-        raise ConfigError(None, "--solver", f"{other!r} is not a horizon-problem solver (expected ndp or ipopt)")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(out, "--out", "exists and is not a folder")
@@ -205,15 +192,12 @@ def replay_command(paths: list[Path], other: str | None, out: Path) -> int:
     runs = []
     for d in dirs:  # bad input is refused before anything is solved or written
         r = read_run(d)
-        p = str(r.config["run"].get("planner"))
-        if p in SOLVING_PLANNERS:
-            _check_run_config(r.config, Path(d) / "config.yaml")
-            runs.append(d)
-        elif len(dirs) == 1:
-            raise ConfigError(Path(d) / "config.yaml", "run.planner", f"{p!r} solves no horizon problems (replay needs ndp or ipopt)")
+        if str(r.config["run"].get("planner")) in SOLVING_PLANNERS or len(dirs) == 1:
+            _checked(r, other)
+            runs.append(r)
     if not runs:
         raise ConfigError(paths[0], "run_dir", "no ndp or ipopt runs to replay")
-    replays = [replay_run(d, other) for d in runs]
+    replays = [replay_run(r, other) for r in runs]
     out.mkdir(parents=True, exist_ok=True)
     for rep in replays:
         rep.steps.to_csv(out / f"{rep.run_id}.csv", index=False)

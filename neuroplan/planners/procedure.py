@@ -155,6 +155,38 @@ def rest_tolerance(resolved: dict) -> float:
     return max(2.0 * tol, float(resolved["problem"]["rest_band"]) + tol)
 
 
+def procedure_checker(resolved: dict, V: Vehicle, terrain: Terrain) -> SafetyChecker:
+    """The Procedure's dense check of a resolved run config (its rest and bound tolerances)."""
+    return SafetyChecker(V, terrain, resolved["procedure"]["dense_samples"], rest_tol=rest_tolerance(resolved),
+                         bound_tol=float(resolved["cno"]["feas_tol"]))
+
+
+def guarded_solve(solver, pvec, warm, rng, budget_s, record) -> SolveResult:
+    """``solver.solve``; a numerical fault inside the solver counts as a failed solve (no point,
+    failure "solver error: <type>"), so the backup carries on."""
+    try:
+        with np.errstate(all="ignore"):
+            return solver.solve(pvec, warm, rng, budget_s, record)
+    except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
+        return SolveResult(None, float("nan"), False, float("inf"), 0, 0, 0.0, 0.0, False, None,
+                           f"solver error: {type(exc).__name__}")
+
+
+def plan_verdict(res: SolveResult, prob: HorizonProblem, V: Vehicle, z: np.ndarray, ctx, checker: SafetyChecker,
+                 pcfg: dict, beta: float, feas_tol: float):
+    """Procedure 1's verdict on a solve's result at state ``z``: (x_star, taus, zs, reason),
+    x_star the point clipped to Omega (None without a finite point), taus/zs its inputs and
+    states (None unless it was put to the acceptance test), reason '' if accepted."""
+    if res.x is None or not np.all(np.isfinite(res.x)):
+        return None, None, None, (res.failure if res.failure.startswith("solver error") else "solver failed")
+    x_star = np.clip(res.x, -1.0, 1.0)
+    if not res.feasible:
+        return x_star, None, None, ("budget expired, " if getattr(res, "timed_out", False) else "") + (res.failure or "infeasible")
+    taus = prob.taus(x_star)
+    zs = V.rollout(z, taus)
+    return x_star, taus, zs, acceptance_reason(ctx, checker, z, taus, zs, pcfg, beta, feas_tol)
+
+
 def cells_data(cells) -> tuple[list[np.ndarray], list[np.ndarray], int]:
     """Free-space cells -> (facet normals per cell, offsets per cell, count) for ProblemData;
     HorizonProblem.pack pads them to its fixed size."""
@@ -215,8 +247,7 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
     prob_term = shared_problem(resolved, V, "terminal", max_facets)
     solvers = {"navigate": solver_factory(prob_nav), "terminal": solver_factory(prob_term)}
     budget = float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp" else float(resolved["ipopt"]["budget_s"])
-    checker = SafetyChecker(V, terrain, prc["dense_samples"], rest_tol=rest_tolerance(resolved),
-                            bound_tol=float(resolved["cno"]["feas_tol"]))
+    checker = procedure_checker(resolved, V, terrain)
     beta = float(gcfg["beta"])
     feas_tol = float(resolved["cno"]["feas_tol"])
     tol_m = feas_tol * float(pcfg["obstacle_scale"])  # (4d)/(4f) tolerance in metres
@@ -305,28 +336,11 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             warm.append(shifted)
         record = n_solves < record_n or (kind == "terminal" and "terminal_x" not in neurons)
         t0 = time.perf_counter()
-        try:
-            with np.errstate(all="ignore"):
-                res = solvers[kind].solve(pvec, warm, rng, budget, record)
-        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as exc:
-            # a numerical fault inside the solver counts as a failed solve: the backup carries on
-            res = SolveResult(None, float("nan"), False, float("inf"), 0, 0, 0.0, 0.0, False, None,
-                              f"solver error: {type(exc).__name__}")
+        res = guarded_solve(solvers[kind], pvec, warm, rng, budget, record)
         solve_time = time.perf_counter() - t0
         n_solves += 1
         # 3. acceptance test
-        reason = ""
-        if res.x is None or not np.all(np.isfinite(res.x)):
-            reason = res.failure if res.failure.startswith("solver error") else "solver failed"
-            x_star = None
-        else:
-            x_star = np.clip(res.x, -1.0, 1.0)
-        if x_star is not None and not res.feasible:
-            reason = ("budget expired, " if getattr(res, "timed_out", False) else "") + (res.failure or "infeasible")
-        if x_star is not None and not reason:
-            taus = prob.taus(x_star)
-            zs = V.rollout(z, taus)
-            reason = acceptance_reason(ctx, checker, z, taus, zs, pcfg, beta, feas_tol)
+        x_star, taus, zs, reason = plan_verdict(res, prob, V, z, ctx, checker, pcfg, beta, feas_tol)
         accepted = not reason
         if step_hook is not None:
             step_hook(dict(z=z.copy(), i=i, phase=phase, backup_tau=backup_tau.copy(), backup_z=backup_z.copy(),
