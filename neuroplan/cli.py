@@ -39,6 +39,16 @@ def _fail(exc: ConfigError) -> None:
     raise typer.Exit(2)
 
 
+def _trusted_cache() -> None:
+    """Refuse, before anything runs, a compile cache another user can write (it holds shared
+    libraries this process loads: problems.codegen.check_cache); nothing is loaded with
+    NEUROPLAN_JIT=0."""
+    import os
+    if os.environ.get("NEUROPLAN_JIT", "1") != "0":
+        from .problems.codegen import check_cache
+        check_cache()
+
+
 @app.command()
 def terrain(ref: str = typer.Argument(..., help="terrain name (under terrains/) or YAML path"),
             vehicle: str = typer.Option("uwv", "--vehicle", help="vehicle name or YAML path"),
@@ -63,6 +73,7 @@ def run(experiment: Path = typer.Argument(..., help="experiment YAML (SPEC §9)"
     """Run every case of an experiment grid and write its run folders and metrics.csv."""
     from .experiments.driver import run_experiment
     try:
+        _trusted_cache()
         code = run_experiment(experiment, jobs=jobs, force=force, prune=prune, strict=strict, executor=executor)
     except ConfigError as exc:
         _fail(exc)
@@ -80,6 +91,7 @@ def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experi
     """Run a sweep: every combination of the grid, resumable, on a process pool or a Dask cluster."""
     from .experiments.sweep import run_sweep
     try:
+        _trusted_cache()
         code = run_sweep(sweep_file, executor=executor, jobs=jobs, scheduler=scheduler, dask_local=dask_local,
                          force=force, strict=strict)
     except ConfigError as exc:
@@ -140,6 +152,7 @@ def bench(quick: bool = typer.Option(False, "--quick", help="a few problems and 
     if out is None:  # ./results/bench holds the full default run; variants go beside it
         out = Path("results") / ("bench-quick" if quick else "bench-custom" if solver or settings else "bench")
     try:
+        _trusted_cache()
         code = bench_command(out, quick=quick, rebuild_bank=rebuild_bank, scaling=not no_scaling,
                              solvers=solver, settings=settings, profile=profile)
     except ConfigError as exc:
@@ -177,6 +190,7 @@ def replay(run_dirs: list[Path] = typer.Argument(..., help="ndp or ipopt run fol
     is a planner's slower run a worse solve, or the same solves parting elsewhere?"""
     from .bench.replay import replay_command
     try:
+        _trusted_cache()
         code = replay_command(run_dirs, solver, out)
     except ConfigError as exc:
         _fail(exc)

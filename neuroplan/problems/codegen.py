@@ -10,6 +10,7 @@ import fcntl
 import hashlib
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
@@ -17,6 +18,8 @@ import time
 from pathlib import Path
 
 import casadi as ca
+
+from ..config.errors import ConfigError
 
 #: gcc flags of the hot functions (derivatives and merit trials): -O3 with the host's
 #: instruction set is 2-3x faster than -O1 here (0.33 against 0.74-1.07 ms for the
@@ -62,6 +65,39 @@ def cache_dir() -> Path:
     return Path(os.environ.get("NEUROPLAN_CACHE", Path.home() / ".cache" / "neuroplan"))
 
 
+def _untrusted(path: Path, st: os.stat_result) -> str | None:
+    """Why another user could change ``path`` (None: only its owner, the current user, can)."""
+    if st.st_uid != os.getuid():
+        return f"{path} is owned by uid {st.st_uid}, not by the current user (uid {os.getuid()})"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        who = "group and others" if st.st_mode & stat.S_IWGRP and st.st_mode & stat.S_IWOTH else (
+            "its group" if st.st_mode & stat.S_IWGRP else "others")
+        return f"{path} is writable by {who} (mode {stat.S_IMODE(st.st_mode):o}; chmod go-w it)"
+    return None
+
+
+def check_cache(library: Path | None = None) -> None:
+    """Refuse (:class:`~neuroplan.config.ConfigError`) a compile cache another user can write.
+
+    The cache holds shared libraries that are loaded into the process, so, as ssh refuses a
+    key file others can write, the cache folder (if it exists) and ``library`` (if given and
+    present) must be owned by the current user and writable by neither group nor others.
+    """
+    folder = cache_dir()
+    for path in (folder, library):
+        if path is None:
+            continue
+        try:
+            st = path.stat()
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise ConfigError(path, "NEUROPLAN_CACHE", f"cannot check the compile cache: {exc.strerror or exc}") from None
+        why = _untrusted(path, st)
+        if why:
+            raise ConfigError(path, "NEUROPLAN_CACHE", f"refusing the compile cache: {why}")
+
+
 def _flags_for(name: str, size: int, flags: tuple[str, ...]) -> tuple[str, ...] | None:
     """The gcc flags for ``size`` bytes of generated C of ``name`` (None, with a warning: too
     large to pay, it stays interpreted)."""
@@ -86,9 +122,10 @@ def _library(name: str, units: list[tuple[str, bytes, tuple[str, ...]]]) -> Path
         if any("native" in f for f in flags):
             h.update(_cpu_id().encode())
     so = cache_dir() / f"{name}-{h.hexdigest()[:16]}.so"
+    check_cache(so)  # a library another user can write is never loaded
     if so.exists():
         return so
-    so.parent.mkdir(parents=True, exist_ok=True)
+    so.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     # one compiler per library: a parallel worker that needs the same library waits for it
     # instead of compiling it too (on a cold cache the two workers of make reproduce otherwise
     # compiled most functions twice, 95 s of gcc for 51 s of distinct work)
@@ -118,6 +155,7 @@ def _compile_units(name: str, units: list[tuple[str, bytes, tuple[str, ...]]], s
         subprocess.run(["gcc", "-shared", *objs, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=600)
         part = so.with_suffix(f".so.part{os.getpid()}")
         shutil.copyfile(out, part)
+        os.chmod(part, 0o644)  # writable by its owner alone, whatever the umask (check_cache)
         os.replace(part, so)
     log = os.environ.get("NEUROPLAN_COMPILE_LOG")
     if log:  # one line per compiled library: what a cold cache costs (README, Performance)
