@@ -240,6 +240,49 @@ def report(results_dir: Path = typer.Argument(..., help="experiment folder, e.g.
     raise typer.Exit(0)
 
 
+def _warn(line: str) -> None:
+    print(f"neuroplan: warning: {line}", file=sys.stderr)
+
+
+@app.command()
+def index(results: list[Path] = typer.Argument(..., help="experiment or sweep folders (or run folders)"),
+          db: Path = typer.Option(Path("results") / "neuroplan.sqlite", "--db", help="SQLite results store "
+                                  "(created if missing; schema in docs/results-store.md)")) -> None:
+    """Index finished run folders into the SQLite results store (one row per run, its steps);
+    indexing again replaces a run's rows. Unfinished or corrupt folders are named and skipped."""
+    from .results.store import index_command
+    try:
+        n_runs, n_steps, n_skipped = index_command(results, db, _warn)
+    except ConfigError as exc:
+        _fail(exc)
+    print(f"{db}: {n_runs} runs, {n_steps} steps indexed" + (f"; {n_skipped} folders skipped" if n_skipped else ""))
+    raise typer.Exit(0)
+
+
+@app.command()
+def compare(results: Optional[list[Path]] = typer.Argument(None, help="experiment folders (with --db: experiment "
+                                                           "names to select, default all)"),
+            baseline: str = typer.Option(..., "--baseline", help="planner (or planner@label) to compare against"),
+            by: str = typer.Option("", "--by", help="group by these, comma-separated: terrain,vehicle,start,seed,plant"),
+            out: Optional[Path] = typer.Option(None, "--out", help="folder for compare.csv/.md/.png "
+                                               "(default: the first RESULTS folder)"),
+            db: Optional[Path] = typer.Option(None, "--db", help="read the runs from this results store"),
+            seed: int = typer.Option(0, "--seed", help="seed of the bootstrap's generator"),
+            resamples: int = typer.Option(9999, "--resamples", help="bootstrap resamples")) -> None:
+    """Paired comparison of planners against a baseline (SPEC §12): success with Wilson intervals,
+    McNemar, arrival ratio with bootstrap interval (failure = Tp), Wilcoxon, Holm, BARN, deadline misses."""
+    from .plots.compare import compare_command, markdown_rows
+    groups = [b.strip() for b in by.split(",") if b.strip()]
+    try:
+        table, paths = compare_command(list(results or []), baseline, groups, out, db, seed, resamples, _warn)
+    except ConfigError as exc:
+        _fail(exc)
+    print("\n".join(markdown_rows(table)))
+    for p in paths:
+        print(p)
+    raise typer.Exit(0)
+
+
 def main() -> None:
     try:
         app()
