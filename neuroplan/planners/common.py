@@ -1,52 +1,12 @@
-"""What every planner shares: step records, run output, progress measures, the success test.
-
-Procedure 1 (NDP, IPOPT; ``procedure``) and DSP (``dsp``) both return a :class:`RunOutput`
-whose ``steps`` frame has one :class:`StepRecord` row per receding-horizon step, so that the
-run folders, metrics and figures treat every planner alike.
-"""
+"""What the planners share: progress measures; the step records, run output and success test
+(:mod:`neuroplan.sim.records`, what the closed-loop runner records) under their old names."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
-import pandas as pd
 
-from ..vehicles import Vehicle
+from ..sim.records import PHASE_HOLD, RunOutput, StepRecord, success
 from ..vehicles.base import wrap_angle
-from ..world.gridpath import Route
-
-#: steps.csv phase of a terminal step that executes the backup without a solve, because the
-#: backup already comes to rest at the goal (procedure.hold_at_goal); not a planning step:
-#: fallback rates count the navigation and terminal phases only
-PHASE_HOLD = "hold"
-
-
-@dataclass
-class StepRecord:
-    t: float
-    phase: str
-    waypoint: int
-    accepted: bool
-    objective: float
-    solve_time_s: float
-    iterations: int
-    evaluations: int
-    max_violation: float
-    recovering: bool = False
-    reason: str = ""
-    timed_out: bool = False
-
-
-@dataclass
-class RunOutput:
-    trajectory: pd.DataFrame
-    steps: pd.DataFrame
-    neurons: dict
-    route: Route
-    wall_time_s: float
-    extra: dict = field(default_factory=dict)
-    plans: dict = field(default_factory=dict)  # plans.npz content (neuroplan.planners.plans)
 
 
 def progress_measure(z: np.ndarray, p: np.ndarray, kappa: float) -> float:
@@ -69,8 +29,4 @@ def terminal_measure(z: np.ndarray, goal: np.ndarray, kappa: float) -> float:
     return float(np.hypot(*(z[:2] - goal[:2]))) + kappa * abs(wrap_angle(float(z[2] - goal[2])))
 
 
-def success(z: np.ndarray, goal: np.ndarray, V: Vehicle, pc: dict) -> bool:
-    """SPEC §3 success test: position, heading and rest."""
-    return (float(np.hypot(*(z[:2] - goal[:2]))) <= pc["success_pos"]
-            and abs(wrap_angle(float(z[2] - goal[2]))) <= pc["success_psi"]
-            and V.at_rest(z, pc["rest_frac"]))
+__all__ = ["PHASE_HOLD", "RunOutput", "StepRecord", "success", "progress_measure", "terminal_measure"]

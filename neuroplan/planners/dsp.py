@@ -77,16 +77,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pandas as pd
 import shapely
 
-from ..config import terrain_from_resolved, vehicle_from_resolved
-from ..vehicles import Vehicle, make_vehicle
+from ..sim import Planner, PlanStep, RunOutput, StepRecord, run_closed_loop
+from ..vehicles import Vehicle
 from ..world.geometry import GEOM_TOL, cells_for_waypoint
-from ..world.gridpath import plan_route
-from .acceptance import switch_ready, terminal_ready
-from .common import RunOutput, StepRecord, success
-from .plans import PlanRecorder
 
 #: relaxation (m) of corridor-cell containment; cells keep the clearance c >= footprint from
 #: obstacles, and the footprint test below stays strict
@@ -321,51 +316,44 @@ def _bound_excess(V: Vehicle, nu: np.ndarray, x: np.ndarray) -> float:
 
 
 # ============================================================================ the planner
-def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=None) -> RunOutput:
-    """DSP for one resolved run config (SPEC §4.4); same outputs as ``run_procedure``.
+class DSPPlanner(Planner):
+    """DSP (SPEC §4.4) as a closed-loop planner; see the module doc. Deterministic: the
+    random stream is unused. Switching as the runner's default (the present position)."""
 
-    ``progress(t, waypoint, solve_time_s)`` is called after every step. ``rng`` is accepted
-    for interface compatibility; DSP is deterministic.
-    """
-    t_wall = time.perf_counter()
-    terrain = terrain_from_resolved(resolved)
-    V = make_vehicle(vehicle_from_resolved(resolved))
-    gcfg, pcfg, prc = resolved["geometry"], resolved["problem"], resolved["procedure"]
-    dcfg = resolved["dsp"]
-    n = int(dcfg["n"])
-    S = max(1, int(prc["dense_samples"]))
-    route = plan_route(terrain, V, gcfg, int(resolved["run"]["start"]))
-    cm = CommandModel(V, float(dcfg["accel_factor"]))
-    free = FreeSpace(terrain, V.footprint)
-    K, ne, h = V.K, V.n_exec, V.h
-    wps, goal = route.waypoints, route.goal
-    N = len(wps)
-    beta = float(gcfg["beta"])
-    rotate_within = float(dcfg["rotate_within"])
-    safe_stop = bool(dcfg["safe_stop"])
-    # DSP's J is problem (4)/(5)'s without the input-rate term: its commands jump the
-    # velocities within one sub-step, so every departure from rest would cost S (jump
-    # torque)^2 and the sampler would rather stay put (measured: terrain a, UWV, start 1,
-    # parked 0.78 m from the goal for 90 s with S = 5; it moves with S = 0)
-    pcfg_dsp = dict(pcfg, S=0.0, S_terminal=0.0)
+    name = "dsp"
 
-    z = V.rest_state(*route.start)
-    t, i = 0.0, 0
-    phase = "navigation"
-    success_prev = False
-    hist_z, hist_tau = [z.copy()], []
-    steps: list[StepRecord] = []
-    n_stop = 0
-    eps_t = 1e-9
-    plans = PlanRecorder(V, route, "dsp")
-    while t < V.Tp - eps_t:
-        if phase == "navigation" and terminal_ready(route, i, z, z[:2], beta):
-            phase = "terminal"
+    def __init__(self, resolved: dict):
+        self.resolved = resolved
+
+    def reset(self, world) -> None:
+        super().reset(world)
+        resolved = self.resolved
+        V, route = world.vehicle, world.route
+        self.V, self.route = V, route
+        self.pcfg, self.prc, dcfg = resolved["problem"], resolved["procedure"], resolved["dsp"]
+        self.n = int(dcfg["n"])
+        self.S = max(1, int(self.prc["dense_samples"]))
+        self.cm = CommandModel(V, float(dcfg["accel_factor"]))
+        self.free = FreeSpace(world.terrain, V.footprint)
+        self.rotate_within = float(dcfg["rotate_within"])
+        self.safe_stop = bool(dcfg["safe_stop"])
+        # DSP's J is problem (4)/(5)'s without the input-rate term: its commands jump the
+        # velocities within one sub-step, so every departure from rest would cost S (jump
+        # torque)^2 and the sampler would rather stay put (measured: terrain a, UWV, start 1,
+        # parked 0.78 m from the goal for 90 s with S = 5; it moves with S = 0)
+        self.pcfg_dsp = dict(self.pcfg, S=0.0, S_terminal=0.0)
+        self.n_stop = 0
+        self.n_steps = 0
+        self.extra = {"planner": "dsp", "stops": 0, "steps": 0}
+
+    def plan(self, obs) -> PlanStep:
+        V, route, cm, free = self.V, self.route, self.cm, self.free
+        n, S = self.n, self.S
+        K, ne, h = V.K, V.n_exec, V.h
+        wps, goal = route.waypoints, route.goal
+        N = len(wps)
+        z, t, i, phase = np.asarray(obs.z, float), obs.t, obs.waypoint, obs.phase
         if phase == "terminal":
-            ok_now = success(z, goal, V, prc)
-            if ok_now and success_prev:
-                break
-            success_prev = ok_now
             kind, target = "terminal", goal.copy()
             cells = cells_for_waypoint(route.cells, N - 1)
         else:
@@ -380,7 +368,7 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
             # Procedure 1's terminal logic: plans end at rest (command for Tc, then brake), and
             # once in position the vehicle turns in place to the goal heading (nav2 DWB's
             # rotate-to-goal): only pure rotations are sampled then
-            if np.hypot(*(z[:2] - goal[:2])) <= rotate_within:
+            if np.hypot(*(z[:2] - goal[:2])) <= self.rotate_within:
                 lo, hi = cm.window(c0, h)
                 first = 0.0 if lo[0] <= 0.0 <= hi[0] else float(np.clip(0.0, lo[0], hi[0]))
                 cmds = np.column_stack([np.full(n * n, first), np.linspace(lo[1], hi[1], n * n)])
@@ -399,9 +387,9 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
         pts, psi = kinematic_rollout(cm, z, nu, h, S)
         taus = cm.inputs(nu, h, S)
         x = taus / V.tau_max
-        J = horizon_cost(V, pcfg_dsp, cost_kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
+        J = horizon_cost(V, self.pcfg_dsp, cost_kind, target, pts[:, S::S], psi[:, S::S], nu[:, S::S], x)
         ok = free.admissible(pts, cells) & np.isfinite(J)
-        if safe_stop and kind == "navigate" and ok.any():
+        if self.safe_stop and kind == "navigate" and ok.any():
             # the dynamic window's admissible velocities (Fox, Burgard & Thrun 1997): a command
             # is kept only if the vehicle can still stop after executing it for Tc, since
             # braking is what the next step does when it finds no admissible rollout
@@ -420,36 +408,27 @@ def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=Non
             tau_plan = cm.inputs(nu_b, h, S)[0]
             nu_plan, x_plan, obj = nu_b[0, S::S], tau_plan / V.tau_max, float("nan")
             reason = "no admissible rollout"
-            n_stop += 1
+            self.n_stop += 1
         solve_time = time.perf_counter() - t0
-        steps.append(StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, not reason, obj, solve_time,
-                                1, int(len(cmds)), _bound_excess(V, nu_plan, x_plan), False, reason, False))
+        rec = StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, not reason, obj, solve_time,
+                         1, int(len(cmds)), _bound_excess(V, nu_plan, x_plan), False, reason, False)
         # plans.npz: the chosen rollout, or (none admissible) the braking profile executed instead
         if not reason:
-            rec = (np.column_stack([pts[best, ::S], psi[best, ::S], nu[best, ::S]]), tau_plan, None, None)
+            plan = (np.column_stack([pts[best, ::S], psi[best, ::S], nu[best, ::S]]), tau_plan, None, None, cells)
         else:
             pb, sb = kinematic_rollout(cm, z, nu_b, h, S)
-            rec = (None, None, np.column_stack([pb[0, ::S], sb[0, ::S], nu_b[0, ::S]]), tau_plan)
-        plans.add(t, phase, steps[-1].waypoint, not reason, False, *rec, cells, solve_time)
-        # execute Tc on the true dynamics under the planned (unclipped) inputs
-        tau_exec = tau_plan[:ne]
-        zs = V.rollout(z, tau_exec)
-        hist_tau.extend(tau_exec)
-        hist_z.extend(zs[1:])
-        z = zs[-1].copy()
-        t += V.Tc
-        if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, z[None, :2], beta):
-            i += 1  # Procedure 1's rule, the present position in place of the backup (DSP keeps none)
-        if progress is not None:
-            progress(t, i + 1, solve_time)
-    Z = np.array(hist_z)
-    U = np.vstack([np.array(hist_tau).reshape(-1, V.m), np.zeros((1, V.m))])
-    tt = np.arange(len(Z)) * h
-    traj = pd.DataFrame(np.column_stack([tt, Z, U]), columns=["t", *V.state_names, *V.input_names])
-    steps_df = pd.DataFrame([s.__dict__ for s in steps]) if steps else pd.DataFrame(
-        columns=list(StepRecord.__dataclass_fields__))
-    return RunOutput(traj, steps_df, {}, route, time.perf_counter() - t_wall,
-                     extra={"planner": "dsp", "stops": n_stop, "steps": len(steps)}, plans=plans.arrays())
+            plan = (None, None, np.column_stack([pb[0, ::S], sb[0, ::S], nu_b[0, ::S]]), tau_plan, cells)
+        self.n_steps += 1
+        self.extra = {"planner": "dsp", "stops": self.n_stop, "steps": self.n_steps}
+        # the runner executes Tc on the plant under the planned (unclipped) inputs
+        return PlanStep(tau_plan, rec, plan)
 
 
-__all__ = ["run_dsp", "CommandModel", "kinematic_rollout", "horizon_cost", "FreeSpace", "CELL_TOL_M", "CLEAR_MARGIN_M"]
+def run_dsp(resolved: dict, rng: np.random.Generator | None = None, progress=None) -> RunOutput:
+    """DSP for one resolved run config (SPEC §4.4) in closed loop with the case's plant; same
+    outputs as ``run_procedure``. ``progress(t, waypoint, solve_time_s)`` is called after
+    every step. ``rng`` is accepted for interface compatibility; DSP is deterministic."""
+    return run_closed_loop(resolved, DSPPlanner(resolved), rng if rng is not None else np.random.default_rng(0), progress)
+
+
+__all__ = ["run_dsp", "DSPPlanner", "CommandModel", "kinematic_rollout", "horizon_cost", "FreeSpace", "CELL_TOL_M", "CLEAR_MARGIN_M"]

@@ -38,15 +38,14 @@ import time
 from collections import OrderedDict
 
 import numpy as np
-import pandas as pd
 import shapely
 
-from ..config import Terrain, terrain_from_resolved, vehicle_from_resolved
+from ..config import Terrain
 from ..problems import HorizonProblem
+from ..sim import Planner, PlanStep, run_closed_loop
 from ..solvers.base import SolveResult
-from ..vehicles import Vehicle, make_vehicle
+from ..vehicles import Vehicle
 from ..world.geometry import cells_for_waypoint
-from ..world.gridpath import plan_route
 from .acceptance import (
     acceptance_reason,
     navigation_context,
@@ -56,7 +55,6 @@ from .acceptance import (
     terminal_ready,
 )
 from .common import PHASE_HOLD, RunOutput, StepRecord, success
-from .plans import PlanRecorder
 
 #: relative rounding allowance of the velocity bounds at the nodes (the verifier's BOUND_TOL)
 NODE_BOUND_TOL = 1e-9
@@ -107,8 +105,8 @@ class SafetyChecker:
             zk = V.rk4_step(zk, taus, hs)
         return np.vstack([pts.reshape(-1, zs.shape[1]), zs[-1:]])
 
-    def check(self, z0: np.ndarray, taus: np.ndarray, states: np.ndarray) -> str:
-        """'' if the plan is safe, else the reason it is not."""
+    def check(self, z0: np.ndarray, taus: np.ndarray, states: np.ndarray, rest: bool = True) -> str:
+        """'' if the plan is safe, else the reason it is not (``rest``: its end at rest too)."""
         V = self.V
         if not np.all(np.isfinite(states)) or not np.all(np.isfinite(taus)):
             return "non-finite plan"
@@ -130,7 +128,7 @@ class SafetyChecker:
             d = shapely.distance(shapely.points(xy), self.union)
             if np.any(d < fp):
                 return "collision"
-        return self.rest_reason(states[-1, 3:])
+        return self.rest_reason(states[-1, 3:]) if rest else ""
 
     def rest_reason(self, end: np.ndarray) -> str:
         """'' if the velocities ``end`` at a plan's end are at rest ((4e): within rest_tol of
@@ -214,80 +212,99 @@ def shared_problem(resolved: dict, V: Vehicle, kind: str, max_facets: int) -> Ho
     return P
 
 
-def _execute(use_tau: np.ndarray, use_z: np.ndarray, ne: int, hist_tau: list, hist_z: list):
-    """Execute the first ne sub-steps of the chosen trajectory (appended to the history);
-    returns (the state reached, the rest as the new backup: its inputs and states)."""
-    hist_tau.extend(use_tau[:ne])
-    hist_z.extend(use_z[1:ne + 1])
-    return use_z[ne].copy(), use_tau[ne:].copy(), use_z[ne:].copy()
-
-
-def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None,
-                  step_hook=None) -> RunOutput:
-    """Procedure 1 for one resolved run config.
-
-    ``step_hook(info)``, if given, receives per step a dict with the state ``z``, waypoint
-    index ``i`` (0-based), ``phase``, the unextended backup ``backup_tau``/``backup_z``,
-    the input executed last ``x_last``, ``pvec``, the step context ``ctx``, the plan ``x_star``
-    and the verdict (``accepted``, ``reason``): what tests replay. It is called for the steps
-    that solve a problem only, not for hold steps (``procedure.hold_at_goal``).
+class ProcedurePlanner(Planner):
+    """Procedure 1 (SPEC §4.3) with a horizon-problem solver, as a closed-loop planner.
 
     ``solver_factory(problem) -> solver`` with ``solver.solve(pvec, warm, rng, budget_s,
-    record) -> SolveResult`` (see solvers/cno.py). ``progress(t, waypoint, solve_time_s)``
-    is called after every step.
-    """
-    t_wall = time.perf_counter()
-    terrain = terrain_from_resolved(resolved)
-    V = make_vehicle(vehicle_from_resolved(resolved))
-    gcfg, pcfg, prc = resolved["geometry"], resolved["problem"], resolved["procedure"]
-    start_idx = int(resolved["run"]["start"])
-    route = plan_route(terrain, V, gcfg, start_idx)
-    max_facets = max(8, max(c.n_facets for c in route.cells))
-    prob_nav = shared_problem(resolved, V, "navigate", max_facets)
-    prob_term = shared_problem(resolved, V, "terminal", max_facets)
-    solvers = {"navigate": solver_factory(prob_nav), "terminal": solver_factory(prob_term)}
-    budget = float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp" else float(resolved["ipopt"]["budget_s"])
-    checker = procedure_checker(resolved, V, terrain)
-    beta = float(gcfg["beta"])
-    feas_tol = float(resolved["cno"]["feas_tol"])
-    tol_m = feas_tol * float(pcfg["obstacle_scale"])  # (4d)/(4f) tolerance in metres
-    K, ne = V.K, V.n_exec
-    nb = K - ne  # backup length on [t, t + dT]
-    N = route.n_waypoints
-    goal = route.goal
+    record) -> SolveResult`` (see solvers/cno.py). ``step_hook(info)``, if given, receives
+    per step a dict with the state ``z``, waypoint index ``i`` (0-based), ``phase``, the
+    unextended backup ``backup_tau``/``backup_z``, the input executed last ``x_last``,
+    ``pvec``, the step context ``ctx``, the plan ``x_star`` and the verdict (``accepted``,
+    ``reason``): what tests replay. It is called for the steps that solve a problem only,
+    not for hold steps (``procedure.hold_at_goal``).
 
-    z = V.rest_state(*route.start)
-    t = 0.0
-    i = 0
-    backup_tau = np.zeros((nb, V.m))
-    backup_z = V.rollout(z, backup_tau)
-    prev_x = None
-    hist_z, hist_tau = [z.copy()], []
-    steps: list[StepRecord] = []
-    neurons: dict = {}
-    n_solves = 0
-    record_n = int(prc["record_solves"])
-    plans = PlanRecorder(V, route, resolved["run"]["planner"])
-    phase = "navigation"
-    success_prev = False
-    reaching = False  # terminal phase: (5) toward the bearing to p_d (True) or toward psi_d
-    success_pos, align_within = float(prc["success_pos"]), float(prc["align_within"])
-    hold_at_goal = bool(prc["hold_at_goal"])
-    eps_t = 1e-9
-    while t < V.Tp - eps_t:
+    Under a plant that differs from the model the measured state is not the one the last
+    plan predicted: the backup's inputs are then re-rolled from the measured state and put
+    to the dense check (collisions, box, velocity bounds; not the rest test, which a state
+    off the model's prediction cannot meet exactly); a failure is recorded in the step's
+    ``backup`` column (steps.csv) with its reason, and the step goes on as usual (the plan
+    is accepted only if it passes the acceptance test from the measured state; otherwise
+    the re-rolled, extended backup is what is executed, and the run says so).
+    """
+
+    def __init__(self, resolved: dict, solver_factory, step_hook=None):
+        self.resolved = resolved
+        self.solver_factory = solver_factory
+        self.step_hook = step_hook
+        self.name = str(resolved["run"]["planner"])
+
+    # ------------------------------------------------------------------ set-up
+    def reset(self, world) -> None:
+        super().reset(world)
+        resolved = self.resolved
+        V, route, terrain = world.vehicle, world.route, world.terrain
+        self.V, self.route, self.rng = V, route, world.rng
+        self.gcfg, self.pcfg, self.prc = resolved["geometry"], resolved["problem"], resolved["procedure"]
+        max_facets = max(8, max(c.n_facets for c in route.cells))
+        self.prob_nav = shared_problem(resolved, V, "navigate", max_facets)
+        self.prob_term = shared_problem(resolved, V, "terminal", max_facets)
+        self.solvers = {"navigate": self.solver_factory(self.prob_nav), "terminal": self.solver_factory(self.prob_term)}
+        self.budget = (float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp"
+                       else float(resolved["ipopt"]["budget_s"]))
+        self.checker = procedure_checker(resolved, V, terrain)
+        self.beta = float(self.gcfg["beta"])
+        self.feas_tol = float(resolved["cno"]["feas_tol"])
+        self.tol_m = self.feas_tol * float(self.pcfg["obstacle_scale"])  # (4d)/(4f) tolerance in metres
+        self.K, self.ne = V.K, V.n_exec
+        z = V.rest_state(*route.start)
+        self.z = z
+        self.z_pred = z.copy()  # the state the last execution leads to, by the model
+        self.backup_tau = np.zeros((self.K - self.ne, V.m))  # backup on [t, t + dT]: at rest
+        self.backup_z = V.rollout(z, self.backup_tau)
+        self.backup_reason = ""
+        self.prev_x = None
+        self.last_tau = None  # the input executed last (the planner's own, before any plant delay)
+        self.n_solves = 0
+        self.record_n = int(self.prc["record_solves"])
+        self.reaching = False  # terminal phase: (5) toward the bearing to p_d (True) or toward psi_d
+        self.success_pos, self.align_within = float(self.prc["success_pos"]), float(self.prc["align_within"])
+        self.hold_at_goal = bool(self.prc["hold_at_goal"])
+        self._use = None
+
+    # ------------------------------------------------------------------ the runner's questions
+    def observe(self, t: float, z: np.ndarray) -> None:
+        self.z = np.asarray(z, float)
+        self.backup_reason = ""
+        if not np.array_equal(self.z, self.z_pred):
+            # the plant disagreed with the model (or the measurement is noisy): the backup's
+            # inputs from the measured state, and whether they still keep the vehicle safe
+            self.backup_z = self.V.rollout(self.z, self.backup_tau)
+            self.backup_reason = self.checker.check(self.z, self.backup_tau, self.backup_z, rest=False)
+
+    def switch_ready(self, i: int, z: np.ndarray) -> bool:
+        return switch_ready(self.route, i, z, self.backup_z[1:, :2], self.beta, self.tol_m)
+
+    def terminal_ready(self, i: int, z: np.ndarray) -> bool:
+        return terminal_ready(self.route, i, z, self.backup_z[-1], self.beta, self.tol_m)
+
+    def executed(self, n: int) -> None:
+        use_tau, use_z = self._use
+        self.z_pred, self.backup_tau, self.backup_z = use_z[n].copy(), use_tau[n:].copy(), use_z[n:].copy()
+        self.last_tau = use_tau[n - 1]
+
+    # ------------------------------------------------------------------ one step
+    def plan(self, obs) -> PlanStep:
+        V, route, prc, pcfg = self.V, self.route, self.prc, self.pcfg
+        K, ne, beta = self.K, self.ne, self.beta
+        N, goal = route.n_waypoints, route.goal
+        z, t, i, phase = self.z, obs.t, obs.waypoint, obs.phase
+        backup_tau, backup_z = self.backup_tau, self.backup_z
         if phase == "navigation":
-            if terminal_ready(route, i, z, backup_z[-1], beta, tol_m):
-                phase = "terminal"
-                continue
             # 1. extend the backup by the auxiliary control (a feasible point of (4a)-(4g)), the
             # anchor of (4f)/(4g) (waypoint i, or waypoint i-1 while recovering)
-            ctx = navigation_context(V, route, i, backup_tau, backup_z, pcfg, prc, beta, tol_m)
+            ctx = navigation_context(V, route, i, backup_tau, backup_z, pcfg, prc, beta, self.tol_m)
         else:
-            ok_now = success(z, goal, V, prc)
-            if ok_now and success_prev:
-                break
-            success_prev = ok_now
-            if hold_at_goal and success(backup_z[-1], goal, V, prc):
+            if self.hold_at_goal and success(backup_z[-1], goal, V, prc):
                 # the backup (the plan accepted last) already brings the vehicle to rest at the
                 # goal, the success test: execute it, held at rest (zero input) past its end,
                 # without solving (5) again. Every new plan of (5) ends at rest only at the end
@@ -299,17 +316,13 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
                 rest = np.zeros((K - len(backup_tau), V.m))
                 hold_tau = np.vstack([backup_tau, rest])
                 hold_z = np.vstack([backup_z, V.rollout(backup_z[-1], rest)[1:]])  # backup_z[0] is z
-                if checker.check(z, hold_tau, hold_z) == "":  # '' = safe (else: solve (5) as usual)
-                    steps.append(StepRecord(round(t, 9), PHASE_HOLD, N, True, float("nan"), float("nan"), 0, 0,
-                                            0.0, False, "", False))
-                    plans.add(t, PHASE_HOLD, N, True, False, hold_z, hold_tau, None, None,
-                              cells_for_waypoint(route.cells, N - 1), float("nan"))
-                    z, backup_tau, backup_z = _execute(hold_tau, hold_z, ne, hist_tau, hist_z)
-                    prev_x = prob_term.to_x(hold_tau)
-                    t += V.Tc
-                    if progress is not None:
-                        progress(t, N, 0.0)
-                    continue
+                if self.checker.check(z, hold_tau, hold_z) == "":  # '' = safe (else: solve (5) as usual)
+                    rec = StepRecord(round(t, 9), PHASE_HOLD, N, True, float("nan"), float("nan"), 0, 0,
+                                     0.0, False, "", False, self.backup_reason)
+                    self._use = (hold_tau, hold_z)
+                    self.prev_x = self.prob_term.to_x(hold_tau)
+                    return PlanStep(hold_tau, rec, (hold_z, hold_tau, None, None, cells_for_waypoint(route.cells, N - 1)),
+                                    progress_waypoint=N)
             # problem (5) in two stages, like the terminal auxiliary control: while the backup's
             # rest point p^(t+dT) is farther than success_pos from p_d, (5) toward p_d with the
             # bearing from that rest point as the target heading ("reach"), until the rest point
@@ -319,63 +332,61 @@ def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, prog
             # away, driving and turning back costs more heading error within one horizon than
             # the offset costs (measured on generated worlds, tests/test_terminal.py).
             d_end = float(np.hypot(*(backup_z[-1][:2] - goal[:2])))
-            if reaching and d_end <= align_within:
-                reaching = False
-            elif not reaching and d_end > success_pos:
-                reaching = True
-            ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta, reaching)
+            if self.reaching and d_end <= self.align_within:
+                self.reaching = False
+            elif not self.reaching and d_end > self.success_pos:
+                self.reaching = True
+            ctx = terminal_context(V, route, backup_tau, backup_z, pcfg, prc, beta, self.reaching)
         kind, recovering = ctx.kind, ctx.recovering
         bk_tau, bk_z = ctx.ext_tau, ctx.ext_z
         # 2. solve the horizon problem
-        prob = prob_nav if kind == "navigate" else prob_term
-        x_last = np.asarray(hist_tau[-1], float) / V.tau_max if hist_tau else np.zeros(V.m)
+        prob = self.prob_nav if kind == "navigate" else self.prob_term
+        x_last = np.asarray(self.last_tau, float) / V.tau_max if self.last_tau is not None else np.zeros(V.m)
         p1, pvec, x_bk = problem_vectors(prob, z, ctx, x_last)
         warm = [x_bk]
-        if prev_x is not None:
-            shifted = np.concatenate([prev_x[ne * V.m:], np.zeros(ne * V.m)])
+        if self.prev_x is not None:
+            shifted = np.concatenate([self.prev_x[ne * V.m:], np.zeros(ne * V.m)])
             warm.append(shifted)
-        record = n_solves < record_n or (kind == "terminal" and "terminal_x" not in neurons)
+        neurons = self.neurons
+        record = self.n_solves < self.record_n or (kind == "terminal" and "terminal_x" not in neurons)
         t0 = time.perf_counter()
-        res = guarded_solve(solvers[kind], pvec, warm, rng, budget, record)
+        res = guarded_solve(self.solvers[kind], pvec, warm, self.rng, self.budget, record)
         solve_time = time.perf_counter() - t0
-        n_solves += 1
+        self.n_solves += 1
         # 3. acceptance test
-        x_star, taus, zs, reason = plan_verdict(res, prob, V, z, ctx, checker, pcfg, beta, feas_tol)
+        x_star, taus, zs, reason = plan_verdict(res, prob, V, z, ctx, self.checker, pcfg, beta, self.feas_tol)
         accepted = not reason
-        if step_hook is not None:
-            step_hook(dict(z=z.copy(), i=i, phase=phase, backup_tau=backup_tau.copy(), backup_z=backup_z.copy(),
-                           x_last=x_last, pvec=pvec, ctx=ctx, x_star=x_star, accepted=accepted, reason=reason))
+        if self.step_hook is not None:
+            self.step_hook(dict(z=z.copy(), i=i, phase=phase, backup_tau=backup_tau.copy(), backup_z=backup_z.copy(),
+                                x_last=x_last, pvec=pvec, ctx=ctx, x_star=x_star, accepted=accepted, reason=reason))
         if accepted:
             use_tau, use_z = taus, zs
-            prev_x = x_star
+            self.prev_x = x_star
         else:
             use_tau, use_z = bk_tau, bk_z
-            prev_x = prob.to_x(bk_tau)
+            self.prev_x = prob.to_x(bk_tau)
         if record and res.trace is not None:
-            key = "terminal" if kind == "terminal" and "terminal_x" not in neurons else f"solve{n_solves - 1}"
+            key = "terminal" if kind == "terminal" and "terminal_x" not in neurons else f"solve{self.n_solves - 1}"
             for k, v in res.trace.items():
                 neurons[f"{key}_{k}"] = np.asarray(v, float)
         obj = prob.objective(x_star, p1) if x_star is not None else float("nan")
-        steps.append(StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, accepted, obj, solve_time,
-                                res.iterations, res.evaluations, float(res.violation), recovering, reason,
-                                bool(getattr(res, "timed_out", False))))
+        rec = StepRecord(round(t, 9), phase, i + 1 if phase == "navigation" else N, accepted, obj, solve_time,
+                         res.iterations, res.evaluations, float(res.violation), recovering, reason,
+                         bool(getattr(res, "timed_out", False)), self.backup_reason)
         # plans.npz: the solver's point rolled out (also when rejected) and the extended backup
         p_tau = prob.taus(x_star) if x_star is not None else None
         with np.errstate(all="ignore"):
             p_z = V.rollout(z, p_tau) if p_tau is not None else None
-        plans.add(t, phase, steps[-1].waypoint, accepted, recovering, p_z, p_tau, bk_z, bk_tau, ctx.cells, solve_time)
-        # 4. execute Tc; the rest becomes the new backup
-        z, backup_tau, backup_z = _execute(use_tau, use_z, ne, hist_tau, hist_z)
-        t += V.Tc
-        if phase == "navigation" and i <= N - 2 and switch_ready(route, i, z, backup_z[1:, :2], beta, tol_m):
-            i += 1
-        if progress is not None:
-            progress(t, i + 1, solve_time)
-    # trajectory rows: t_k, state, input held on [t_k, t_{k+1}) (last row input 0)
-    Z = np.array(hist_z)
-    U = np.vstack([np.array(hist_tau).reshape(-1, V.m), np.zeros((1, V.m))])
-    tt = np.arange(len(Z)) * V.h
-    traj = pd.DataFrame(np.column_stack([tt, Z, U]), columns=["t", *V.state_names, *V.input_names])
-    steps_df = pd.DataFrame([s.__dict__ for s in steps]) if steps else pd.DataFrame(
-        columns=list(StepRecord.__dataclass_fields__))
-    return RunOutput(traj, steps_df, neurons, route, time.perf_counter() - t_wall, plans=plans.arrays())
+        # 4. the runner executes Tc; the rest becomes the new backup (executed())
+        self._use = (use_tau, use_z)
+        return PlanStep(use_tau, rec, (p_z, p_tau, bk_z, bk_tau, ctx.cells))
+
+
+def run_procedure(resolved: dict, solver_factory, rng: np.random.Generator, progress=None,
+                  step_hook=None) -> RunOutput:
+    """Procedure 1 for one resolved run config, in closed loop with the case's plant
+    (:func:`neuroplan.sim.run_closed_loop`); see :class:`ProcedurePlanner`.
+
+    ``progress(t, waypoint, solve_time_s)`` is called after every step.
+    """
+    return run_closed_loop(resolved, ProcedurePlanner(resolved, solver_factory, step_hook), rng, progress)
