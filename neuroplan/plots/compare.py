@@ -132,7 +132,7 @@ def _rng(seed: int, *labels: str) -> np.random.Generator:
 def arm_labels(runs: pd.DataFrame) -> pd.Series:
     """The planner label of each run (module docstring); ConfigError when two runs of one
     planner on one pair key cannot be told apart."""
-    labels = runs["planner"].astype(str).copy()
+    labels = runs["planner"].astype(str).to_numpy(dtype=object).copy()
     commit = runs["code_commit"].fillna("unknown").astype(str).str[:12]
     for planner in sorted(set(labels)):
         sel = runs["planner"].astype(str) == planner
@@ -142,14 +142,14 @@ def arm_labels(runs: pd.DataFrame) -> pd.Series:
         for part in (sub["experiment"].astype(str), commit[sel], sub["settings_hash"].astype(str).str[:12]):
             cand = planner + "@" + part
             if not pd.Series(list(zip(sub["pair_key"], cand, strict=True))).duplicated().any():
-                labels[sel] = cand
+                labels[sel.to_numpy()] = cand.to_numpy(dtype=object)
                 break
         else:
             dup = sub[sub["pair_key"].duplicated(keep=False)]
             a, b = dup["source_path"].iloc[0], dup["source_path"].iloc[1]
             raise ConfigError(b, "pair_key", f"the same case as {a} (same planner, experiment, commit and settings); "
                                              "pass one of them")
-    return labels
+    return pd.Series(labels, index=runs.index, dtype=object)
 
 
 def _resolve_baseline(labels: pd.Series, baseline: str) -> str:
