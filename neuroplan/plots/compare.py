@@ -332,12 +332,16 @@ def forest_figure(table: pd.DataFrame):
         if math.isfinite(m):
             err = [[m - lo], [hi - m]] if math.isfinite(lo) and math.isfinite(hi) else None
             ax.errorbar([m], [y], xerr=err, fmt="o", color=color, capsize=3)
-            ax.annotate(f"{m:.2f} [{_f(lo, '.2f')}, {_f(hi, '.2f')}]  W p={_p(r.wilcoxon_p_holm)}", (m, y),
+            ax.annotate(f"{m:.2f} [{_f(lo, '.2f')}, {_f(hi, '.2f')}]  Wilcoxon p (Holm) {_p(r.wilcoxon_p_holm)}", (m, y),
                         textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
         labels.append(f"{r.group}: {r.planner} ({r.pairs} pairs)")
     ax.axvline(1.0, color="0.3", ls="--", lw=1)
     ax.set_yticks(ys, labels)
     ax.set_xscale("log")
+    from matplotlib.ticker import FuncFormatter
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(FuncFormatter(
+        lambda v, _pos: f"{v:g}" if v > 0 and round(v / 10 ** math.floor(math.log10(v))) in (2, 3, 5) else ""))
     ax.set_xlabel(f"arrival time / {table['baseline'].iloc[0] if len(table) else 'baseline'}'s "
                   "(paired; failure = Tp), median and 95 % bootstrap interval")
     ax.set_ylim(-0.7, n - 0.3)
