@@ -41,6 +41,18 @@ Verdict (SPEC §5, revision 2): a run *fails* if it breaks the dynamics, collide
 dishonest metrics, or (planners ndp and ipopt, which promise the bounds) breaks a bound. A
 missed goal, and DSP's bound violations, are results: shown in the table, not failures.
 
+Under a plant that differs from the model (SPEC §11, a run folder with ``plant.npz``), (a)
+integrates the plant, not the model: the vehicle with the recorded mismatch factors, the
+recorded current, force and slip of each row's sub-step (``neuroplan.sim.plant.plant_rhs``),
+and the inputs that acted (trajectory.csv records them after any input delay). The
+nominal model's drift is reported beside it: how far (m) the model alone, integrated from
+the start with the same inputs, would have gone from the executed positions (largest over
+the rows). A collision, and a velocity beyond its bound, under such a plant are results
+(reported, the check marked ``reported``), not failures, unless ``strict``; the input bounds,
+which every planner but DSP promises whatever the plant does, still fail. ``model="nominal"``
+checks a disturbed run against the planner's model instead (its dynamics then fail: the
+disturbance really acts).
+
 Velocity bounds are checked at the rows (the sub-step samples, where (4c) is imposed), not
 at the fine points in between.  :func:`verify_command` prints one table row per run and
 returns 1 if any run fails (see the verdict above), else 0; a path that is not a run or experiment
@@ -90,6 +102,10 @@ class VerifyResult:
     min_clearance_t_s: float = float("nan")
     polygon_clearance_m: float = float("nan")  # against the terrain's polygons only
     collisions_ok: bool = False
+    collision_reported: bool = False  # a collision under a disturbing plant: a result, not a failure
+    # the plant (SPEC §11): "model" (the planner's model exactly) or "plant" (plant.npz's realisation)
+    against: str = "model"
+    nominal_drift_m: float = float("nan")  # the model alone, open loop from the start, vs the executed positions
     # (c) bounds
     max_input_ratio: float = float("nan")
     max_velocity_ratio: float = float("nan")
@@ -120,7 +136,8 @@ class VerifyResult:
                                           ("bounds", self.bounds_ok), ("honesty", self.honest)) if not good]
         if failed:
             return "FAIL(" + ",".join(failed) + ")"
-        notes = [n for n, on in (("bounds reported", self.bounds_status == "reported"),
+        notes = [n for n, on in (("collision reported", self.collision_reported),
+                                 ("bounds reported", self.bounds_status == "reported"),
                                  ("goal missed", not self.arrived)) if on]
         return "PASS(" + ", ".join(notes) + ")" if notes else "PASS"
 
@@ -130,9 +147,9 @@ def _wrap(a):
     return (np.asarray(a, float) + math.pi) % (2 * math.pi) - math.pi
 
 
-def _rk4(vehicle, z: np.ndarray, tau: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """One classical RK4 step of ``vehicle.f`` per row (z (n, nx), tau (n, m), h (n, 1))."""
-    f = vehicle.f
+def _rk4(vehicle, z: np.ndarray, tau: np.ndarray, h: np.ndarray, rhs=None) -> np.ndarray:
+    """One classical RK4 step of ``vehicle.f`` (or ``rhs``) per row (z (n, nx), tau (n, m), h (n, 1))."""
+    f = vehicle.f if rhs is None else rhs
     k1 = f(z, tau)
     k2 = f(z + 0.5 * h * k1, tau)
     k3 = f(z + 0.5 * h * k2, tau)
@@ -153,8 +170,10 @@ def _state_error(vehicle, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(e), np.inf, e)
 
 
-def _fine_integration(vehicle, t: np.ndarray, z: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(end states of every row interval (n−1, nx), dense points (N, nx), their times (N,))."""
+def _fine_integration(vehicle, t: np.ndarray, z: np.ndarray, tau: np.ndarray,
+                      rhs=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(end states of every row interval (n−1, nx), dense points (N, nx), their times (N,)).
+    ``rhs(z, tau)`` (batched over rows) in place of ``vehicle.f``: the plant's."""
     n = len(t)
     if n < 2:
         return np.empty((0, z.shape[1])), z.copy(), t.copy()
@@ -165,7 +184,7 @@ def _fine_integration(vehicle, t: np.ndarray, z: np.ndarray, tau: np.ndarray) ->
     pts = np.empty((n - 1, FINE_SUBSTEPS, z.shape[1]))
     for j in range(FINE_SUBSTEPS):
         pts[:, j] = zk
-        zk = _rk4(vehicle, zk, uk, h)
+        zk = _rk4(vehicle, zk, uk, h, rhs)
     times = t[:-1, None] + np.arange(FINE_SUBSTEPS)[None, :] * h
     dense = np.vstack([pts.reshape(-1, z.shape[1]), z[-1:]])
     dense_t = np.concatenate([times.reshape(-1), t[-1:]])
@@ -242,8 +261,29 @@ def _velocity_ratio(nu: np.ndarray, nu_min: np.ndarray, nu_max: np.ndarray) -> f
     return worst
 
 
-def verify_run(run: str | os.PathLike | Run) -> VerifyResult:
-    """Run the four SPEC §5 checks on one complete run folder (path or :class:`Run`)."""
+def _open_loop_drift_m(vehicle, t: np.ndarray, z: np.ndarray, tau: np.ndarray) -> float:
+    """Largest distance (m) between the executed positions and the model's own rollout of the
+    executed inputs from the first row (FINE_SUBSTEPS RK4 steps per row)."""
+    if len(t) < 2:
+        return 0.0
+    zk = z[:1].copy()
+    worst = 0.0
+    for k in range(len(t) - 1):
+        h = np.array([[(t[k + 1] - t[k]) / FINE_SUBSTEPS]])
+        for _ in range(FINE_SUBSTEPS):
+            zk = _rk4(vehicle, zk, tau[k:k + 1], h)
+        d = float(np.hypot(zk[0, 0] - z[k + 1, 0], zk[0, 1] - z[k + 1, 1]))
+        worst = max(worst, d) if math.isfinite(d) else math.inf
+    return worst
+
+
+def verify_run(run: str | os.PathLike | Run, model: str = "plant", strict: bool = False) -> VerifyResult:
+    """Run the four SPEC §5 checks on one complete run folder (path or :class:`Run`).
+
+    ``model``: "plant" integrates the run's plant (plant.npz, when the folder has one), or
+    "nominal" the planner's model whatever the plant was. ``strict``: a collision or a
+    velocity bound broken under a disturbing plant fails instead of being reported."""
+    from .sim.plant import plant_rhs, plant_vehicle, row_disturbances
     from .vehicles import make_vehicle
 
     if not isinstance(run, Run):
@@ -261,6 +301,16 @@ def verify_run(run: str | os.PathLike | Run) -> VerifyResult:
     nu_min, nu_max = np.asarray(vehicle.nu_min, float), np.asarray(vehicle.nu_max, float)
     tau_max = np.asarray(vehicle.tau_max, float)
     nu_scale = np.maximum(np.abs(nu_min), np.abs(nu_max))
+    real = _read_plant(run.path)
+    rhs = None
+    if real is not None and model == "plant":
+        res.against = "plant"
+        vp = plant_vehicle(cfg, real)
+        dist = row_disturbances(real, max(len(t) - 1, 0))
+
+        def rhs(zz, uu):  # the rows' own disturbance values (each row is one sub-step)
+            return plant_rhs(vp, zz, uu, dist)
+    disturbed = real is not None and bool(str(np.asarray(real.get("settings", "{}"))) not in ("{}", ""))
 
     # (a) dynamics ------------------------------------------------------------------
     start = np.asarray(cfg["terrain"]["starts"][int(cfg["run"]["start"])], float)
@@ -273,7 +323,9 @@ def verify_run(run: str | os.PathLike | Run) -> VerifyResult:
         res.dynamics_error = math.inf
         dense, dense_t = z.copy(), t.copy()
     else:
-        z_end, dense, dense_t = _fine_integration(vehicle, t, z, tau)
+        z_end, dense, dense_t = _fine_integration(vehicle, t, z, tau, rhs)
+        if real is not None:
+            res.nominal_drift_m = _open_loop_drift_m(vehicle, t, z, tau)
         if len(t) >= 2:
             err = _state_error(vehicle, z_end, z[1:])
             k = int(np.argmax(err))
@@ -300,6 +352,8 @@ def verify_run(run: str | os.PathLike | Run) -> VerifyResult:
         i = int(np.argmin(clear))
         res.min_clearance_m, res.min_clearance_t_s = float(clear[i]), float(dense_t[i])
     res.collisions_ok = bool(res.min_clearance_m >= -COLLISION_TOL_M)
+    if not res.collisions_ok and disturbed and not strict and math.isfinite(res.min_clearance_m):
+        res.collisions_ok, res.collision_reported = True, True  # a result under disturbance (SPEC §11)
     if not res.collisions_ok and math.isfinite(res.min_clearance_m):
         res.messages.append(f"collisions: footprint overlaps an obstacle or the box edge by "
                             f"{-res.min_clearance_m:.3g} m at t = {res.min_clearance_t_s:.4g} s")
@@ -316,7 +370,7 @@ def verify_run(run: str | os.PathLike | Run) -> VerifyResult:
     within = res.max_input_ratio <= 1.0 + BOUND_TOL and res.max_velocity_ratio <= 1.0 + BOUND_TOL
     if within:
         res.bounds_status = "pass"
-    elif planner in BOUNDS_REPORTED_PLANNERS:
+    elif planner in BOUNDS_REPORTED_PLANNERS or (disturbed and not strict and res.max_input_ratio <= 1.0 + BOUND_TOL):
         res.bounds_status = "reported"
         res.messages.append(f"bounds (reported, planner {planner}): max input ratio {res.max_input_ratio:.4g}, "
                             f"max velocity ratio {res.max_velocity_ratio:.4g}")
@@ -410,17 +464,34 @@ def format_table(results: list[VerifyResult]) -> str:
     head = ("run", "dyn_err", "min_clear_m", "max_in_ratio", "max_vel_ratio", "arrived", "verdict")
     rows = [(r.run_id, _fmt(r.dynamics_error, ".2e"), _fmt(r.min_clearance_m, ".4f"), _fmt(r.max_input_ratio, ".4f"),
              _fmt(r.max_velocity_ratio, ".4f"), "yes" if r.arrived else "no", r.verdict) for r in results]
+    if any(r.against == "plant" for r in results):  # the plant's columns only where a plant acted
+        head = (*head[:-1], "against", "drift_m", head[-1])
+        rows = [(*row[:-1], r.against, _fmt(r.nominal_drift_m, ".3f"), row[-1]) for row, r in zip(rows, results, strict=True)]
     widths = [max(len(x) for x in col) for col in zip(head, *rows, strict=True)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip() for row in (head, *rows)]
     return "\n".join(lines)
 
 
-def verify_command(paths: list[Path]) -> int:
+def _read_plant(run_dir: Path) -> dict | None:
+    """plant.npz's arrays, or None when the folder has none (the plant was the model)."""
+    from .results.io import PLANT_FILE
+
+    path = Path(run_dir) / PLANT_FILE
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except (OSError, ValueError) as exc:
+        raise ConfigError(path, "-", f"unreadable plant realisation: {exc}") from None
+
+
+def verify_command(paths: list[Path], model: str = "plant", strict: bool = False) -> int:
     """``neuroplan verify``: check every run named by ``paths``, print the table (and the
     reason of every failure or reported violation), return 1 on any failure, else 0."""
     dirs = collect_run_dirs(list(paths))
     runs = [read_run(d) for d in dirs]  # malformed folders raise before anything is printed
-    results = [verify_run(r) for r in runs]
+    results = [verify_run(r, model=model, strict=strict) for r in runs]
     print(format_table(results))
     for r in results:
         for m in r.messages:

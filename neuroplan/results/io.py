@@ -12,6 +12,9 @@ A run folder ``results/<experiment>/<run_id>/`` holds::
     neurons.npz      transient neuronal states (``np.savez_compressed``, no pickles)
     plans.npz        per step the plan and the extended backup on [t, t+T], accepted or not,
                      and the cells used (revision 2; keys in :mod:`neuroplan.results.plans`)
+    plant.npz        the plant's disturbance realisation (revision 3, only with a ``plant:``
+                     section; keys in :mod:`neuroplan.sim.plant`), the same bytes for every
+                     planner of the case
     metrics.json     see :func:`compute_metrics` (NaN/inf stored as JSON ``null``)
     COMPLETE         marker, written last: a folder is complete iff it exists
 
@@ -58,6 +61,9 @@ CONFIG_FILE = "config.yaml"
 TRAJECTORY_FILE = "trajectory.csv"
 STEPS_FILE = "steps.csv"
 NEURONS_FILE = "neurons.npz"
+#: the plant's disturbance realisation (neuroplan.sim.plant documents its keys); only in the
+#: folders of runs whose experiment has a plant: section
+PLANT_FILE = "plant.npz"
 METRICS_FILE = "metrics.json"
 METRICS_CSV = "metrics.csv"
 
@@ -193,14 +199,16 @@ def _neurons_bytes(neurons: dict[str, np.ndarray]) -> bytes:
 
 
 def write_run_folder(run_dir: str | os.PathLike, config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
-                     neurons: dict[str, np.ndarray], metrics: dict, plans: dict[str, np.ndarray] | None = None) -> Path:
+                     neurons: dict[str, np.ndarray], metrics: dict, plans: dict[str, np.ndarray] | None = None,
+                     plant: dict[str, np.ndarray] | None = None) -> Path:
     """Write a complete run folder atomically (SPEC §6); returns ``run_dir``.
 
     The folder is built as ``.<name>.tmp-<pid>`` next to ``run_dir``, the ``COMPLETE`` marker
     written last, then renamed into place.  An existing ``run_dir`` is first renamed away to
     ``.<name>.old-<pid>`` and deleted after the new folder is in place.  On any error the temp
     folder is removed and an existing run folder is left untouched.  ``plans`` (the planner's
-    :class:`~neuroplan.planners.plans.PlanRecorder` arrays) is written as ``plans.npz`` when given.
+    :class:`~neuroplan.planners.plans.PlanRecorder` arrays) is written as ``plans.npz`` when given,
+    ``plant`` (the disturbance realisation, :mod:`neuroplan.sim.plant`) as ``plant.npz``.
     """
     run_dir = Path(run_dir)
     _check_frames(config, trajectory, steps)
@@ -221,6 +229,8 @@ def write_run_folder(run_dir: str | os.PathLike, config: dict, trajectory: pd.Da
         if plans is not None:
             from .plans import PLANS_FILE, plans_bytes
             atomic_write_bytes(tmp / PLANS_FILE, plans_bytes(plans))
+        if plant:
+            atomic_write_bytes(tmp / PLANT_FILE, npz_bytes(plant, "plant"))
         metrics_text = json.dumps(_json_safe(to_plain(metrics)), indent=2, allow_nan=False) + "\n"
         atomic_write_text(tmp / METRICS_FILE, metrics_text)
         atomic_write_text(tmp / COMPLETE_MARKER, "complete\n")

@@ -140,7 +140,8 @@ def _bool_series(s: pd.Series) -> np.ndarray:
 
 
 # ============================================================================ metrics
-def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame, wall_time_s: float) -> dict:
+def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame, wall_time_s: float,
+                    plant: dict | None = None) -> dict:
     """Metrics of an executed trajectory (SPEC §6), from the written data only.
 
     * ``success``: the SPEC §3 success test on the final row;
@@ -160,7 +161,15 @@ def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
       an input; NaN for a run of zero duration);
     * ``n_steps``, ``solve_time_{median,p95,max}_s`` (NaN if no steps), ``wall_time_s``;
     * run keys ``planner, terrain, vehicle, start, seed``; and the final errors
-      ``final_position_error_m``, ``final_heading_error_rad``, ``t_final_s``.
+      ``final_position_error_m``, ``final_heading_error_rad``, ``t_final_s``;
+    * ``collided``: the footprint touched an obstacle or left the box (min clearance < 0);
+      under a plant that differs from the model a collision is a result, not an error;
+    * ``backup_breaks``: steps at which the backup, re-rolled from the measured state, failed
+      the dense check (steps.csv ``backup``; 0 when the plant is the model) and
+      ``first_backup_break_s`` the time of the first (NaN if none).
+
+    ``plant`` (plant.npz's arrays, :mod:`neuroplan.sim.plant`): the dense samples between the
+    rows then come from the plant's dynamics with the recorded disturbance, not the model's.
     """
     from ..vehicles import make_vehicle
 
@@ -170,7 +179,12 @@ def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
     tau_max, nu_min, nu_max = _bounds(config)
     ok = success_mask(config, z)
     goal = np.asarray(config["terrain"]["goal"], float)
-    dense = dense_states(vehicle, t, z, tau)
+    if plant:
+        from ..sim.plant import plant_dense_states, plant_vehicle
+
+        dense = plant_dense_states(plant_vehicle(config, plant), plant, t, z, tau, DENSE_PER_ROW)
+    else:
+        dense = dense_states(vehicle, t, z, tau)
     clear = clearance_m(terrain, vehicle.footprint, dense[:, :2])
     path_length = float(np.sum(np.hypot(np.diff(z[:, 0]), np.diff(z[:, 1]))))
     st = steps
@@ -191,6 +205,12 @@ def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
         stime = stime[np.isfinite(stime)]
     else:
         fallbacks, n_phase, rejections, stime = 0, 0, {}, np.array([])
+    if len(st) and "backup" in st.columns:
+        broke = st["backup"].fillna("").astype(str).to_numpy() != ""
+        breaks = int(np.sum(broke))
+        first_break = float(pd.to_numeric(st["t"], errors="coerce").to_numpy(float)[broke][0]) if breaks else float("nan")
+    else:
+        breaks, first_break = 0, float("nan")
     dtau = np.abs(np.diff(tau[:-1], axis=0)) / tau_max if len(tau) > 2 else np.zeros((0, len(tau_max)))
     duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     run = config["run"]
@@ -218,6 +238,9 @@ def compute_metrics(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame,
         "final_position_error_m": float(np.hypot(z[-1, 0] - goal[0], z[-1, 1] - goal[1])),
         "final_heading_error_rad": float(abs(wrap_angle(z[-1, 2] - goal[2]))),
         "t_final_s": float(t[-1]),
+        "collided": bool(np.min(clear) < 0.0),
+        "backup_breaks": breaks,
+        "first_backup_break_s": first_break,
     }
 
 

@@ -150,39 +150,81 @@ def disturbance_at(real: dict, k: int) -> dict:
 
 
 def plant_rhs(Vp: Vehicle, z: np.ndarray, tau: np.ndarray, d: dict) -> np.ndarray:
-    """The plant's dz/dt at state z (nx,) under input tau (m,) and disturbance values d
-    (``current`` (2,), ``force``, ``slip`` (2,), any absent): see the module doc."""
+    """The plant's dz/dt at states z (..., nx) under inputs tau (..., m) and disturbance
+    values d (``current`` (..., 2), ``force`` (..., 3 or m), ``slip`` (..., 2); any absent):
+    see the module doc. Batched over leading axes."""
     z = np.asarray(z, float)
     tau = np.asarray(tau, float)
     force = d.get("force")
-    if force is not None and Vp.model == "uwv":
-        tau = tau + force
-    elif force is not None:  # ASV: surge force and yaw moment on the inputs, sway force below
-        tau = tau + np.array([force[0], force[2]])
+    if force is not None:
+        force = np.asarray(force, float)
+        # UWV: wheel torques on the inputs; ASV: surge force and yaw moment on the inputs,
+        # the sway force below
+        tau = tau + (force if Vp.model == "uwv" else force[..., [0, 2]])
     f = Vp.f(z, tau)
     slip = d.get("slip")
     if slip is not None:
         zk = z.copy()
-        zk[3:] = zk[3:] * (1.0 - np.asarray(slip, float))
-        f = np.concatenate([Vp.f(zk, tau)[:3], f[3:]])
+        zk[..., 3:] = zk[..., 3:] * (1.0 - np.asarray(slip, float))
+        f = np.concatenate([Vp.f(zk, tau)[..., :3], f[..., 3:]], axis=-1)
     if force is not None and Vp.model == "asv":
         f = f.copy()
-        f[4] += force[1] / Vp.m22
+        f[..., 4] += force[..., 1] / Vp.m22
     cur = d.get("current")
     if cur is not None:
+        cur = np.asarray(cur, float)
         f = f.copy()
-        f[0] += cur[0]
-        f[1] += cur[1]
+        f[..., 0] += cur[..., 0]
+        f[..., 1] += cur[..., 1]
     return f
 
 
-def plant_step(Vp: Vehicle, z: np.ndarray, tau: np.ndarray, d: dict, h: float) -> np.ndarray:
-    """One classical RK4 step of :func:`plant_rhs` with tau and d held constant."""
+def plant_step(Vp: Vehicle, z: np.ndarray, tau: np.ndarray, d: dict, h) -> np.ndarray:
+    """One classical RK4 step of :func:`plant_rhs` with tau and d held constant (h a number,
+    or (..., 1) per batch row)."""
     k1 = plant_rhs(Vp, z, tau, d)
     k2 = plant_rhs(Vp, z + 0.5 * h * k1, tau, d)
     k3 = plant_rhs(Vp, z + 0.5 * h * k2, tau, d)
     k4 = plant_rhs(Vp, z + h * k3, tau, d)
     return z + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def plant_vehicle(resolved: dict, real: dict) -> Vehicle:
+    """The plant's vehicle of a run: the model's parameters times the recorded mismatch factors."""
+    names = [str(n) for n in np.asarray(real.get("mismatch_names", []))]
+    factors = [float(f) for f in np.asarray(real.get("mismatch_factors", []))]
+    return make_vehicle(vehicle_from_resolved(mismatched_resolved(resolved, dict(zip(names, factors, strict=True)))))
+
+
+def row_disturbances(real: dict, n_rows: int) -> dict:
+    """The realisation's values on sub-steps 0 .. n_rows-1 (rows of a trajectory at spacing h),
+    the last value repeated past the grid's end."""
+    out = {}
+    for name in ("current", "force", "slip"):
+        if name in real:
+            a = np.asarray(real[name], float)
+            idx = np.minimum(np.arange(n_rows), len(a) - 1)
+            out[name] = a[idx]
+    return out
+
+
+def plant_dense_states(Vp: Vehicle, real: dict, t: np.ndarray, z: np.ndarray, tau: np.ndarray,
+                       per_row: int) -> np.ndarray:
+    """The plant's states at ``per_row`` points of every row interval of a trajectory (fine RK4
+    of :func:`plant_rhs` from each row's state with its input and the row's disturbance),
+    plus the final row: ((n - 1) per_row + 1, nx), as ``results.metrics.dense_states``."""
+    n = len(t)
+    if n < 2:
+        return np.asarray(z, float).copy()
+    h = (np.diff(t) / per_row)[:, None]
+    zk = np.asarray(z[:-1], float).copy()
+    tk = np.asarray(tau[:-1], float)
+    d = row_disturbances(real, n - 1)
+    out = np.empty((n - 1, per_row, z.shape[1]))
+    for j in range(per_row):
+        out[:, j] = zk
+        zk = plant_step(Vp, zk, tk, d, h)
+    return np.vstack([out.reshape(-1, z.shape[1]), z[-1:]])
 
 
 class Plant:
@@ -240,5 +282,5 @@ def make_plant(resolved: dict, model: Vehicle) -> Plant:
     return Plant(resolved, model)
 
 
-__all__ = ["Plant", "make_plant", "plant_rhs", "plant_step", "realise", "world_key", "gauss_markov",
+__all__ = ["Plant", "make_plant", "plant_rhs", "plant_step", "plant_vehicle", "plant_dense_states", "row_disturbances", "realise", "world_key", "gauss_markov",
            "mismatched_resolved", "disturbance_at", "STREAMS"]
