@@ -68,8 +68,8 @@ def test_identity_ignores_experiment_output_and_other_planners():
     base = {"experiment": "a", "run": {"terrain": "t", "vehicle": "uwv", "planner": "dsp", "start": 0, "seed": 1},
             "terrain": {"name": "t", "box": [0, 1, 0, 1]}, "vehicle": {"model": "uwv"}, "horizon": {"h": 0.1},
             "geometry": {"beta": 50.0}, "problem": {"Q": 1.0}, "procedure": {"kappa": 0.1}, "dsp": {"n": 9},
-            "neuro": {"rho": 1.0}, "cno": {"particles": 10, "feas_tol": 1e-3}, "ipopt": {"tol": 1e-8}}
-    other = {**base, "experiment": "b", "neuro": {"rho": 2.0}, "cno": {"particles": 3, "feas_tol": 1e-6},
+            "neuro": {"rho": 1.0, "margin": 1e-7}, "cno": {"particles": 10, "feas_tol": 1e-3}, "ipopt": {"tol": 1e-8}}
+    other = {**base, "experiment": "b", "neuro": {"rho": 2.0, "margin": 0.0}, "cno": {"particles": 3, "feas_tol": 1e-6},
              "ipopt": {"tol": 1e-6}, "terrain": {**base["terrain"], "name": "t"}}
     assert run_id(base) == run_id(other)
     assert case_seed(base).entropy == case_seed(other).entropy
@@ -80,6 +80,10 @@ def test_identity_ignores_experiment_output_and_other_planners():
     ipopt = {**base, "run": {**base["run"], "planner": "ipopt"}}
     assert run_id({**ipopt, "cno": {"particles": 3, "feas_tol": 1e-3}}) == run_id(ipopt)  # reads cno.feas_tol only
     assert run_id({**ipopt, "cno": {"particles": 10, "feas_tol": 1e-6}}) != run_id(ipopt)
+    # the IPOPT planner's inequalities aim at g <= -neuro.margin (solvers/ipopt.py): it reads that key
+    # of neuro alone (issue 36: its identity omitted it, so an override changed results but not the id)
+    assert run_id({**ipopt, "neuro": {"rho": 2.0, "margin": 1e-7}}) == run_id(ipopt)
+    assert run_id({**ipopt, "neuro": {"rho": 1.0, "margin": 1e-6}}) != run_id(ipopt)
 
 
 def test_crash_missed_goal_strict_and_plot(tmp_path):

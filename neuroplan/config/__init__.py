@@ -26,7 +26,6 @@ from .checks import (
 from .errors import ConfigError, show
 from .experiment import (
     EXPERIMENT_KEYS,
-    PLANNERS,
     Experiment,
     check_output_path,
     experiment_from_dict,

@@ -25,12 +25,13 @@ from .checks import (
 )
 from .errors import ConfigError
 from .errors import show as _show
+from .registry import planner as registered_planner
+from .registry import plugin_settings
 from .settings import apply_overrides, load_defaults, settings_from_resolved
 from .terrain import Terrain, load_terrain
 from .vehicle import VehicleSpec, check_horizon, load_vehicle, vehicle_from_resolved
 from .yamlio import read_yaml
 
-PLANNERS = ("ndp", "dsp", "ipopt")
 EXPERIMENT_KEYS = {"experiment", "terrains", "vehicles", "planners", "starts", "seeds", "output", "overrides", "description"}
 
 
@@ -79,8 +80,7 @@ def experiment_from_dict(d: Any, file) -> Experiment:
     vehicles = tuple(load_vehicle(v, base, file, f"vehicles[{i}]") for i, v in enumerate(_as_list(d["vehicles"], file, "vehicles")))
     planners = _as_list(d.get("planners", ["ndp"]), file, "planners")
     for i, p in enumerate(planners):
-        if p not in PLANNERS:
-            raise ConfigError(file, f"planners[{i}]", f"unknown planner {_show(p)} (known: {', '.join(PLANNERS)})")
+        registered_planner(p, file, f"planners[{i}]")  # a registered planner or solver (SPEC §10), loaded and checked
     starts = d.get("starts")
     if starts is not None:
         starts = tuple(as_int(s, file, f"starts[{i}]", minimum=0, maximum=MAX_COUNT)
@@ -139,6 +139,7 @@ def resolve_case(exp: Experiment, terrain: Terrain, vehicle: VehicleSpec, planne
         "vehicle": {k: v for k, v in vd.items() if k != "horizon"},
         "horizon": vd["horizon"],
         **defaults,
+        **plugin_settings(exp.planners, exp.source),  # the own settings sections of the experiment's plugins
     }
     ov = dict(exp.overrides)
     ov.update(extra_overrides or {})
