@@ -10,11 +10,14 @@ import subprocess
 import sys
 from math import comb
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
+from neuroplan.cli import app
 from neuroplan.plots.compare import (
     TABLE_COLUMNS,
     arm_labels,
@@ -33,9 +36,16 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "results" / "paper"
 
 
-def _cli(*args, cwd=ROOT):
+def _cli(*args):
+    """The command in-process (typer's runner: exit code, stdout and stderr apart); one test
+    runs it as a process too."""
+    res = CliRunner().invoke(app, [str(a) for a in args])
+    return SimpleNamespace(returncode=res.exit_code, stdout=res.stdout, stderr=res.stderr, exception=res.exception)
+
+
+def _process(*args):
     return subprocess.run([sys.executable, "-m", "neuroplan.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
+                          cwd=ROOT, timeout=300)
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -195,7 +205,7 @@ def paper_copy(tmp_path_factory):
 
 
 def test_compare_paper_runs_from_the_folders_alone(paper_copy, tmp_path):
-    res = _cli("compare", paper_copy, "--baseline", "dsp", "--by", "vehicle", "--out", tmp_path / "out",
+    res = _process("compare", paper_copy, "--baseline", "dsp", "--by", "vehicle", "--out", tmp_path / "out",
                "--resamples", "1000")
     assert res.returncode == 0, res.stderr
     table = pd.read_csv(tmp_path / "out" / "compare.csv")

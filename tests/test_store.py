@@ -10,11 +10,14 @@ import sqlite3
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
+from neuroplan.cli import app
 from neuroplan.results.store import RUN_COLUMNS, read_record
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,6 +26,13 @@ PREFIXES = ("a-uwv-ndp-s0", "a-uwv-dsp-s0", "a-asv-ndp-s1", "a-asv-dsp-s1", "d-a
 
 
 def _cli(*args):
+    """The command in-process (typer's runner: exit code, stdout and stderr apart); one test
+    runs it as a process too."""
+    res = CliRunner().invoke(app, [str(a) for a in args])
+    return SimpleNamespace(returncode=res.exit_code, stdout=res.stdout, stderr=res.stderr, exception=res.exception)
+
+
+def _process(*args):
     return subprocess.run([sys.executable, "-m", "neuroplan.cli", *map(str, args)], capture_output=True, text=True,
                           cwd=ROOT, timeout=300)
 
@@ -123,7 +133,7 @@ def test_bad_folders_are_named_and_skipped_the_good_ones_written(tmp_path):
     unfinished.mkdir()
     (unfinished / "config.yaml").write_text("experiment: x\n")
     db = tmp_path / "s.sqlite"
-    res = _cli("index", exp, "--db", db)
+    res = _process("index", exp, "--db", db)
     assert res.returncode == 0, res.stderr
     assert "Traceback" not in res.stderr
     err = res.stderr.strip().splitlines()
@@ -152,7 +162,7 @@ def test_db_that_is_a_folder_or_not_sqlite_is_one_line_exit_2(exp, tmp_path):
     text.write_text("this is not a database\n" * 10)
     before = text.read_bytes()
     for cmd in (["index", exp, "--db", text], ["compare", "--db", text, "--baseline", "dsp", "--out", tmp_path / "o"]):
-        res = _cli(*cmd)
+        res = _process(*cmd)
         assert res.returncode == 2, res.stderr
         assert len(res.stderr.strip().splitlines()) == 1 and "not a SQLite" in res.stderr
         assert "Traceback" not in res.stderr

@@ -356,6 +356,9 @@ def compare_command(results: list[Path], baseline: str, by: list[str], out: Path
 
     if n_resamples < 100 or n_resamples > 1_000_000:
         raise ConfigError(None, "--resamples", f"{n_resamples}: expected 100 to 1000000")
+    for b in by:
+        if b not in BY_COLUMNS:
+            raise ConfigError(None, "--by", f"unknown column {b!r} (one of {', '.join(BY_COLUMNS)})")
     if db is not None:
         runs, steps = load_store(Path(db), [Path(r).name for r in results] or None)
         source = f"results store {db}" + (f" (experiments {', '.join(Path(r).name for r in results)})"

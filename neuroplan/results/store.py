@@ -342,13 +342,26 @@ def read_record(run_dir: str | os.PathLike) -> Record:
 
 
 # ============================================================================ finding folders
-def _candidates(path: Path) -> list[Path]:
-    """The folders to read under ``path``: itself when it looks like a run folder, else its
-    sub-folders (hidden temp folders and known output folders left out)."""
-    if (path / COMPLETE_MARKER).exists() or (path / METRICS_FILE).exists() or (path / TRACEBACK_FILE).exists():
-        return [path]
+def _looks_like_run(path: Path) -> bool:
+    return any((path / f).exists() for f in (COMPLETE_MARKER, METRICS_FILE, TRACEBACK_FILE, CONFIG_FILE))
+
+
+def _subfolders(path: Path) -> list[Path]:
     return sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith(".")
                   and p.name not in OUTPUT_FOLDERS)
+
+
+def _candidates(path: Path) -> list[Path]:
+    """The folders to read under ``path``: itself when it looks like a run folder, else its
+    sub-folders (hidden temp folders and known output folders left out); a sub-folder that is
+    itself a folder of run folders (``results/`` given for ``results/paper``) is opened too."""
+    if _looks_like_run(path):
+        return [path]
+    out = []
+    for p in _subfolders(path):
+        inner = [] if _looks_like_run(p) else [q for q in _subfolders(p) if is_complete(q)]
+        out.extend(_subfolders(p) if inner else [p])
+    return out
 
 
 def check_result_paths(paths: list[Path]) -> None:
