@@ -66,20 +66,9 @@ def make_planner(resolved: dict):
 
 
 def run_planner(resolved: dict, rng: np.random.Generator, progress=None) -> RunOutput:
-    """Run the case's planner (``resolved['run']['planner']``) from start to goal."""
-    entry = registered_planner(resolved["run"]["planner"])
-    # Until neuroplan.sim's closed-loop runner holds every planner, the built-ins run their
-    # own loops; then this function's body is the one line
-    #     return run_closed_loop(resolved, make_planner(resolved), rng, progress)
-    if entry.solver is not None:  # Procedure 1 with a registered solver
-        from ..solvers import make_solver_factory
-        from .procedure import run_procedure
-        return run_procedure(resolved, make_solver_factory(resolved), rng, progress)
-    if entry.planner.load() is DSP:
-        from .dsp import run_dsp
-        return run_dsp(resolved, rng, progress)
-    # a planner plugin: its own Planner in the runner's loop
-    from ..sim.runner import run_closed_loop
+    """Run the case's planner (``resolved['run']['planner']``) from start to goal, in closed
+    loop with the case's plant (:func:`neuroplan.sim.run_closed_loop`)."""
+    from ..sim import run_closed_loop
     return run_closed_loop(resolved, make_planner(resolved), rng, progress)
 
 
