@@ -491,6 +491,13 @@ def _step_rows(uid: str, steps: pd.DataFrame) -> list[tuple]:
 def write_records(db: Path, records: list[Record]) -> None:
     """Insert or replace the records' rows in one transaction (idempotent per run_uid)."""
     stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    try:
+        _write(db, records, stamp)
+    except sqlite3.Error as exc:  # read-only file or folder, disk full, locked: nothing committed
+        raise ConfigError(db, "--db", f"cannot write the results store: {exc}") from None
+
+
+def _write(db: Path, records: list[Record], stamp: str) -> None:
     con = sqlite3.connect(db)
     try:
         with con:
