@@ -227,6 +227,18 @@ def test_compare_paper_runs_from_the_folders_alone(paper_copy, tmp_path):
         assert row["success_lo"] <= row["success_rate"] <= row["success_hi"]
         assert row["arrival_ratio_lo"] <= row["arrival_ratio_median"] <= row["arrival_ratio_hi"]
     assert "vehicle=asv" in res.stdout
+    # the paired arrival ratio recomputed from metrics.json and config.yaml (failure = Tp)
+    import yaml
+    arrive = {}
+    for rd in paper_copy.iterdir():
+        m = json.loads((rd / "metrics.json").read_text())
+        tp = yaml.safe_load((rd / "config.yaml").read_text())["horizon"]["Tp"]
+        arrive[(m["terrain"], m["vehicle"], m["start"], m["planner"])] = m["arrival_time_s"] if m["success"] else tp
+    for v in ("asv", "uwv"):
+        ratios = [arrive[(t, vv, s, "ndp")] / arrive[(t, vv, s, "dsp")] for (t, vv, s, p) in arrive
+                  if vv == v and p == "ndp"]
+        row = table[table["group"] == f"vehicle={v}"].iloc[0]
+        assert row["arrival_ratio_median"] == pytest.approx(np.median(ratios), rel=1e-12)
 
 
 def test_compare_bad_input_is_one_line_and_writes_nothing(paper_copy, tmp_path):
