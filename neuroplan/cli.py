@@ -240,6 +240,20 @@ def report(results_dir: Path = typer.Argument(..., help="experiment folder, e.g.
     raise typer.Exit(0)
 
 
+@app.command()
+def plugins() -> None:
+    """List every registered planner, solver and vehicle (entry points neuroplan.planners,
+    neuroplan.solvers, neuroplan.vehicles): where it comes from and the settings it reads.
+    Exit 2 on a name given twice, a plugin that fails to import or settings that do not check."""
+    from .config.registry import describe
+    try:
+        lines = describe()
+    except ConfigError as exc:
+        _fail(exc)
+    print("\n".join(lines))
+    raise typer.Exit(0)
+
+
 def _warn(line: str) -> None:
     print(f"neuroplan: warning: {line}", file=sys.stderr)
 

@@ -70,6 +70,7 @@ import numpy as np
 import shapely
 
 from .config import ConfigError, terrain_from_resolved, vehicle_from_resolved
+from .config.registry import bounds_reported
 from .results import COMPLETE_MARKER, Run, complete_run_dirs, is_complete, read_run
 
 #: max dynamics error relative to the state scale (SPEC §5)
@@ -80,8 +81,6 @@ FINE_SUBSTEPS = 10
 BOUND_TOL = 1e-9
 #: clearance (m) below −COLLISION_TOL_M is a collision (touching is allowed)
 COLLISION_TOL_M = 1e-9
-#: planners whose bound violations are reported, not failed (SPEC §4.4)
-BOUNDS_REPORTED_PLANNERS = ("dsp",)
 
 
 @dataclass
@@ -370,7 +369,7 @@ def verify_run(run: str | os.PathLike | Run, model: str = "plant", strict: bool 
     within = res.max_input_ratio <= 1.0 + BOUND_TOL and res.max_velocity_ratio <= 1.0 + BOUND_TOL
     if within:
         res.bounds_status = "pass"
-    elif planner in BOUNDS_REPORTED_PLANNERS or (disturbed and not strict and res.max_input_ratio <= 1.0 + BOUND_TOL):
+    elif bounds_reported(planner) or (disturbed and not strict and res.max_input_ratio <= 1.0 + BOUND_TOL):
         res.bounds_status = "reported"
         res.messages.append(f"bounds (reported, planner {planner}): max input ratio {res.max_input_ratio:.4g}, "
                             f"max velocity ratio {res.max_velocity_ratio:.4g}")

@@ -131,6 +131,13 @@ _DECLARED: dict[tuple, tuple] = {}
 _SCANNED: dict[tuple, dict[str, list[Plugin]]] = {}
 
 
+def reset() -> None:
+    """Forget what was scanned and loaded (a distribution installed or removed in this process)."""
+    _SCANNED.clear()
+    _LOADED.clear()
+    _DECLARED.clear()
+
+
 def _dist_of(ep) -> tuple[str, str]:
     dist = getattr(ep, "dist", None)
     if dist is None:
@@ -141,9 +148,7 @@ def _dist_of(ep) -> tuple[str, str]:
 
 def _scan(kind: str) -> dict[str, list[Plugin]]:
     if any(src is not entry_points for src, _ in _SCANNED):  # the source was replaced (tests)
-        _SCANNED.clear()
-        _LOADED.clear()
-        _DECLARED.clear()
+        reset()
     key = (entry_points, kind)
     if key not in _SCANNED:
         found: dict[str, list[Plugin]] = {}
@@ -243,6 +248,15 @@ def planner(name: str, file=None, key: str | None = None) -> PlannerEntry:
     raise AssertionError("unreachable")
 
 
+def bounds_reported(name: str) -> bool:
+    """Whether the planner of that name declares that it does not keep the bounds (DSP), so
+    that the verifier reports its bound ratios instead of failing them; False for a name no
+    installed distribution registers (the run of an uninstalled plugin is held to the bounds)."""
+    if not isinstance(name, str) or (name not in _scan("planners") and name not in _scan("solvers")):
+        return False
+    return planner(name).bounds_reported()
+
+
 def normalise_reads(entries) -> tuple[str, ...]:
     """Sorted, without duplicates, and without a ``section.key`` whose whole section is read."""
     entries = set(entries)
@@ -333,3 +347,40 @@ def check_all() -> list[Plugin]:
     for name in planner_names():
         plugin_settings([name])  # a planner's and its solver's sections agree
     return out
+
+
+def _kind_of(v: Any) -> str:
+    return {bool: "bool", int: "int", float: "float", str: "str", list: "list"}.get(type(v), type(v).__name__)
+
+
+def describe() -> list[str]:
+    """What ``neuroplan plugins`` prints: every registered name of every group, where it comes
+    from (distribution, version, entry point) and what it reads (a planner: everything its case
+    identity holds; a solver: its own reads, and as a planner name Procedure 1 with it).
+    Loads and checks every plugin first (:func:`check_all`)."""
+    check_all()
+    lines = []
+    for kind in GROUPS:
+        lines.append(f"{kind} ({GROUPS[kind]}):")
+        for name in names(kind):
+            p = get(kind, name)
+            head = f"  {name:<10} {p.dist} {p.version:<8} {p.value}"
+            if kind == "vehicles":
+                lines.append(head)
+                continue
+            if kind == "planners":
+                entry = planner(name)
+                how = (f"Procedure 1 with solver {p.solver()}" if p.solver() else "its own loop") + (
+                    "; bounds reported, not failed" if p.bounds_reported() else "")
+                reads = entry.reads()
+            else:
+                users = [n for n in names("planners") if get("planners", n).solver() == name]
+                how = "; ".join(([f"the solver of {', '.join(users)}"] if users else []) +
+                                ([] if name in names("planners") else ["as a planner name: Procedure 1 with it"]))
+                reads = normalise_reads(list(p.reads()) + list(p.settings()))
+            lines.append(f"{head}  ({how})")
+            lines.append(f"  {'':<10} reads: {', '.join(reads) or '-'}")
+            for section, values in p.settings().items():
+                keys = ", ".join(f"{k} = {v!r} ({_kind_of(v)})" for k, v in values.items())
+                lines.append(f"  {'':<10} settings {section}: {keys}")
+    return lines
