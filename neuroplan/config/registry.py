@@ -44,6 +44,7 @@ from __future__ import annotations
 import copy
 import importlib.metadata
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -255,6 +256,32 @@ def bounds_reported(name: str) -> bool:
     if not isinstance(name, str) or (name not in _scan("planners") and name not in _scan("solvers")):
         return False
     return planner(name).bounds_reported()
+
+
+class _Labels(Mapping):
+    """Planner name -> what figures and tables call it: a registered planner's (or solver's)
+    declared ``label``, else its name in capitals (NDP, IPOPT, DSP). A name no installed
+    distribution registers, or whose plugin is broken, is no key (``.get(p, p)`` keeps it)."""
+
+    def __getitem__(self, name: str) -> str:
+        try:
+            if not isinstance(name, str) or name not in planner_names():
+                raise KeyError(name)
+            entry = planner(name)
+        except ConfigError:
+            raise KeyError(name) from None
+        label = getattr((entry.planner or entry.solver).load(), "label", None)
+        return label if isinstance(label, str) and label else name.upper()
+
+    def __iter__(self):
+        return iter(planner_names())
+
+    def __len__(self) -> int:
+        return len(planner_names())
+
+
+#: planner name -> label (see :class:`_Labels`)
+PLANNER_LABELS: Mapping[str, str] = _Labels()
 
 
 def normalise_reads(entries) -> tuple[str, ...]:

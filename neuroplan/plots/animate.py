@@ -53,6 +53,7 @@ from matplotlib.patches import Circle, Patch
 from matplotlib.patches import Polygon as MplPolygon
 
 from ..config import ConfigError, data_root, read_yaml
+from ..config.registry import PLANNER_LABELS
 from ..results import read_run
 from ..results.io import PHASE_HOLD
 from ..results.plans import read_plans
@@ -71,7 +72,7 @@ CELL_COLOR = "tab:green"
 WAYPOINT_COLOR = "tab:orange"
 VEHICLE_COLOR = "gold"
 VEHICLE_LABEL = {"uwv": "UWV", "asv": "ASV"}
-PLANNER_LABEL = {"ndp": "NDP", "dsp": "DSP", "ipopt": "IPOPT"}
+PLANNER_LABEL = PLANNER_LABELS  # the registry's
 
 
 def plots_config(section: str) -> dict:

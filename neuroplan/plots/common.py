@@ -13,6 +13,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..config import ConfigError
+from ..config.registry import PLANNER_LABELS
 from ..results import (
     COMPLETE_MARKER,
     TRAJECTORY_COLUMNS,
@@ -38,7 +39,7 @@ PAPER_TERRAINS = ("a", "b", "c", "d", "e")
 PLANNERS = ("ndp", "dsp")
 
 
-PLANNER_LABEL = {"ndp": "NDP", "dsp": "DSP"}
+PLANNER_LABEL = PLANNER_LABELS  # the registry's (NDP, DSP, IPOPT, a plugin's)
 
 
 PLANNER_COLOR = {"ndp": "tab:blue", "dsp": "tab:orange"}

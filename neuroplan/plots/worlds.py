@@ -59,6 +59,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import ConfigError, read_yaml, terrain_from_resolved, vehicle_from_resolved
+from ..config.registry import PLANNER_LABELS
 from ..results import (
     CONFIG_FILE,
     atomic_write_text,
@@ -80,7 +81,7 @@ SWEEP_CSV = "sweep.csv"  # experiments.sweep.SWEEP_CSV
 #: failure reasons, in the order they are tested and drawn
 REASONS = ("solver failures", "unreachable corridor", "stalled", "timed out", "crashed", "missing")
 PLANNER_ORDER = ("ndp", "ipopt", "dsp")
-PLANNER_LABEL = {"ndp": "NDP", "ipopt": "IPOPT", "dsp": "DSP"}
+PLANNER_LABEL = PLANNER_LABELS  # the registry's
 PLANNER_COLOR = {"ndp": "tab:blue", "ipopt": "tab:green", "dsp": "tab:orange"}
 PLANNER_STYLE = {"ndp": "o-", "ipopt": "s--", "dsp": "^:"}
 VEHICLE_LABEL = {"uwv": "UWV", "asv": "ASV"}
