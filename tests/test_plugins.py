@@ -25,6 +25,7 @@ import importlib
 import os
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -328,3 +329,29 @@ def test_the_builtins_are_registered_by_neuroplan_itself():
     assert registry.planner("ipopt").solver.name == "ipopt" and registry.planner("ndp").solver.name == "cno"
     assert registry.bounds_reported("dsp") and not registry.bounds_reported("ndp")
     assert not registry.bounds_reported("some-uninstalled-plugin")
+
+
+def test_a_plugin_that_raises_during_a_case_crashes_that_case_alone(tmp_path):
+    source = PLUGIN_SOURCE + textwrap.dedent('''
+
+        class BoomPlanner(StillPlanner):
+            def plan(self, obs):
+                raise RuntimeError("boom at t = %g" % obs.t)
+        ''')
+    eps = {"neuroplan.planners": {"still": "np_fake_plugin:StillPlanner", "boom": "np_fake_plugin:BoomPlanner"}}
+    site = make_dist(tmp_path / "site", "np-fake", "1.2.3", eps, "np_fake_plugin", source)
+    exp = _experiment(tmp_path, ["dsp", "boom", "still"], {"dsp.n": 5, "horizon.Tp": 2.0})
+    proc = _cli("run", exp, "--jobs", "1", "--executor", "serial", pythonpath=[site])
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "case crashed: quick-uwv-boom-s0-seed0-" in proc.stderr
+    out = tmp_path / "results" / "plug"
+    (boom,) = [d for d in out.iterdir() if d.name.startswith("quick-uwv-boom-")]
+    assert not (boom / "COMPLETE").exists() and "RuntimeError: boom at t = 0" in (boom / "traceback.txt").read_text()
+    for other in ("dsp", "still"):
+        (d,) = [d for d in out.iterdir() if d.name.startswith(f"quick-uwv-{other}-")]
+        assert (d / "COMPLETE").exists(), other
+    cfg = yaml.safe_load(next(out.glob("quick-uwv-still-*/config.yaml")).read_text())
+    assert cfg["still"] == {"gain": 0.0}
+    v = _cli("verify", next(out.glob("quick-uwv-still-*")), pythonpath=[site])  # held to every check, bounds too
+    assert v.returncode == 0, v.stdout + v.stderr
+    assert "PASS" in v.stdout
