@@ -160,7 +160,7 @@ def test_plugins_lists_the_builtins_and_a_plugin_package(tmp_path):
     assert "settings warmsolver: shrink = 1.0 (float), tries = 1 (int), note = 'x' (str)" in out
     still = next(line for line in out.splitlines() if line.split()[:1] == ["still"])
     assert "np-fake 1.2.3" in still and "its own loop" in still
-    assert "reads: geometry, still" in out
+    assert "reads: geometry, procedure, still" in out  # the runner reads procedure (the success test)
 
 
 # ------------------------------------------------------------------------------ bad plugins
@@ -294,6 +294,9 @@ def test_a_solver_plugin_runs_as_procedure_1_and_a_planner_plugin_in_the_runner(
     assert len(out.steps) == 2 and np.all(np.isfinite(out.trajectory.to_numpy(float)))
     still = _tiny("still", path)
     assert type(make_planner(still)).__name__ == "StillPlanner"
+    # it declares geometry alone; the runner's route and success test read procedure too
+    assert set(case_identity(still)) - {"terrain", "vehicle", "horizon", "planner", "start", "seed"} == {
+        "geometry", "procedure", "still", "plugins"}
     out = run_planner(still, np.random.default_rng(0))
     z = out.trajectory[["x", "y"]].to_numpy(float)
     assert len(out.steps) == 2 and np.allclose(z, z[0])  # at rest, where it started

@@ -30,8 +30,8 @@ A planner or solver object declares what it reads, as attributes:
 * ``bounds_reported = True``: the planner does not keep the bounds (SPEC §4.4, DSP), so the
   verifier reports its bound ratios instead of failing them.
 
-What a planner reads (its own declarations, its solver's, Procedure 1's :data:`PROCEDURE_READS`
-for a Procedure planner) is its case identity (:mod:`neuroplan.config.identity`), with the
+What a planner reads (the runner's :data:`RUNNER_READS`, its own declarations, its solver's,
+Procedure 1's :data:`PROCEDURE_READS` for a Procedure planner) is its case identity (:mod:`neuroplan.config.identity`), with the
 distribution name and version of every plugin from outside neuroplan.
 
 A name given twice (by two distributions), an entry point that fails to import, or
@@ -59,6 +59,9 @@ BUILTIN_DIST = "neuroplan"
 #: geometry of the route, the problems, its own measures, and CNO's feasibility tolerance,
 #: the one tolerance every solver and the acceptance test share
 PROCEDURE_READS = ("geometry", "problem", "procedure", "cno.feas_tol")
+#: what the closed-loop runner (neuroplan/sim/runner.py) reads for every planner: the route
+#: (grid, waypoints, corridors; the switching rule's smoothing) and the success test
+RUNNER_READS = ("geometry", "procedure")
 #: top-level keys of a resolved run config that are not settings sections
 RESERVED = ("experiment", "run", "terrain", "vehicle", "horizon", "plant", "versions", "plugins")
 _NAME = re.compile(r"[a-z][a-z0-9_]{0,39}\Z")
@@ -212,9 +215,9 @@ class PlannerEntry:
         return tuple(p for p in (self.planner, self.solver) if p is not None)
 
     def reads(self) -> tuple[str, ...]:
-        """Every section and key the planner reads: its own, its solver's, Procedure 1's,
-        and its plugins' own settings sections (what its case identity holds)."""
-        out: list[str] = list(PROCEDURE_READS) if self.solver is not None else []
+        """Every section and key the planner reads: the runner's, its own, its solver's,
+        Procedure 1's, and its plugins' own settings sections (what its case identity holds)."""
+        out: list[str] = list(RUNNER_READS) + (list(PROCEDURE_READS) if self.solver is not None else [])
         for p in self.plugins:
             out += p.reads()
             out += list(p.settings())
