@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test lint reproduce reproduce-ci terrains bench bench-quick worlds worlds-sweep worlds-dsp-safe clean
+.PHONY: setup test lint reproduce reproduce-ci terrains bench bench-quick worlds worlds-sweep worlds-dsp-safe robustness clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -88,6 +88,21 @@ worlds-dsp-safe: $(STAMP)
 	$(BIN)/neuroplan sweep configs/worlds-dsp-safe.yaml --executor $(WORLDS_EXECUTOR) $(if $(filter dask,$(WORLDS_EXECUTOR)),--dask-local 2,)
 	$(BIN)/neuroplan worlds-summary results/worlds-dsp-safe
 	-$(BIN)/neuroplan verify results/worlds-dsp-safe/*-dsp-* > results/worlds-dsp-safe/worlds-summary/verify-dsp.txt
+
+# Issue 37: robustness sweeps (configs/robustness/*.yaml on configs/robustness.yaml: terrains
+# (a)-(e), start 0, NDP, IPOPT and DSP, Tp 120 s) over one disturbance of the plant each: the
+# ASV's current (0-0.2 m/s), mismatch of the masses (0.8-1.2, each vehicle), position noise
+# (0-5 cm, both vehicles), the UWV's wheel slip (0-20 %); 315 cases. Every run verified against
+# its plant (a collision under disturbance is a result, reported), then per disturbance
+# results/robustness/<name>/robustness.csv, figures/robustness.png and report.html.
+# Resumable (run it again to continue). ROBUSTNESS_TIME_NOTE
+ROBUSTNESS := current mismatch-asv mismatch-uwv noise slip
+robustness: $(STAMP)
+	@for s in $(ROBUSTNESS); do $(BIN)/neuroplan sweep configs/robustness/$$s.yaml || exit 1; done
+	@for s in $(ROBUSTNESS); do $(BIN)/neuroplan verify results/robustness/$$s > results/robustness/$$s/verify.txt || { tail -5 results/robustness/$$s/verify.txt; exit 1; }; tail -1 results/robustness/$$s/verify.txt; done
+	$(BIN)/neuroplan robustness $(addprefix results/robustness/,$(ROBUSTNESS))
+	@for s in $(ROBUSTNESS); do $(BIN)/neuroplan report results/robustness/$$s || exit 1; done
+	@echo "figures: results/robustness/*/figures/robustness.png; pages: results/robustness/*/report.html"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis
