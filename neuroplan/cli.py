@@ -123,11 +123,17 @@ def plot(exp_dir: Path = typer.Argument(..., help="experiment folder, e.g. resul
 
 
 @app.command()
-def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or experiment folders)")) -> None:
-    """Independently re-check finished runs (SPEC §5); exit 1 on any failure."""
+def verify(run_dirs: list[Path] = typer.Argument(..., help="run folders (or experiment folders)"),
+           model: str = typer.Option("plant", "--model", help="integrate the run's plant (plant.npz, when the run "
+                                     "had one) or the planner's 'nominal' model"),
+           strict: bool = typer.Option(False, "--strict", help="a collision or velocity bound broken under a "
+                                       "disturbing plant fails (default: reported, a result)")) -> None:
+    """Independently re-check finished runs (SPEC §5, §11); exit 1 on any failure."""
     from .verify import verify_command
+    if model not in ("plant", "nominal"):
+        _fail(ConfigError("--model", "-", f"expected plant or nominal, got {model!r}"))
     try:
-        code = verify_command(run_dirs)
+        code = verify_command(run_dirs, model=model, strict=strict)
     except ConfigError as exc:
         _fail(exc)
     raise typer.Exit(code)
@@ -295,6 +301,23 @@ def compare(results: Optional[list[Path]] = typer.Argument(None, help="experimen
     for p in paths:
         print(p)
     raise typer.Exit(0)
+
+
+@app.command()
+def robustness(results: list[Path] = typer.Argument(..., help="experiment or sweep folders, each varying one "
+                                                     "disturbance of the plant (current, mismatch, noise, slip)"),
+               seed: int = typer.Option(0, "--seed", help="seed of the bootstrap intervals")) -> None:
+    """Success, collisions, clearance (mean, CVaR 10 %) and arrival against a disturbance's
+    magnitude, per planner, with intervals: RESULTS/robustness.csv and figures/robustness.png."""
+    from .plots.robustness import robustness_command
+    try:
+        tables = robustness_command(results, seed=seed)
+    except ConfigError as exc:
+        _fail(exc)
+    for d, t in zip(results, tables, strict=True):
+        print(f"{d}:")
+        print(t[["disturbance", "magnitude", "vehicle", "planner", "runs", "success_rate", "collisions",
+                 "clearance_mean_m", "clearance_cvar10_m", "arrival_median_s"]].to_string(index=False))
 
 
 def main() -> None:

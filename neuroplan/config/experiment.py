@@ -25,6 +25,7 @@ from .checks import (
 )
 from .errors import ConfigError
 from .errors import show as _show
+from .plant import check_plant, is_nominal, set_dotted
 from .registry import planner as registered_planner
 from .registry import plugin_settings
 from .settings import apply_overrides, load_defaults, settings_from_resolved
@@ -32,7 +33,7 @@ from .terrain import Terrain, load_terrain
 from .vehicle import VehicleSpec, check_horizon, load_vehicle, vehicle_from_resolved
 from .yamlio import read_yaml
 
-EXPERIMENT_KEYS = {"experiment", "terrains", "vehicles", "planners", "starts", "seeds", "output", "overrides", "description"}
+EXPERIMENT_KEYS = {"experiment", "terrains", "vehicles", "planners", "starts", "seeds", "output", "overrides", "description", "plant"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +50,7 @@ class Experiment:
     output: Path
     overrides: dict = field(default_factory=dict)
     source: str = "<experiment>"
+    plant: dict = field(default_factory=dict)  # the raw plant: section (SPEC §11), checked per case
 
 
 def _as_list(v: Any, file, key: str) -> list:
@@ -99,7 +101,9 @@ def experiment_from_dict(d: Any, file) -> Experiment:
     output = Path(out) if Path(out).is_absolute() else base / out
     check_output_path(output, file)
     overrides = as_mapping(d.get("overrides") or {}, file, "overrides")
-    exp = Experiment(name, terrains, tuple(trefs), vehicles, tuple(planners), starts, seeds, output, dict(overrides), str(file))
+    plant = as_mapping(d.get("plant") or {}, file, "plant")
+    exp = Experiment(name, terrains, tuple(trefs), vehicles, tuple(planners), starts, seeds, output, dict(overrides), str(file),
+                     plant=dict(plant))
     # validate overrides once against a resolved case
     for v in vehicles:
         resolve_case(exp, terrains[0], v, planners[0], 0, seeds[0])
@@ -143,7 +147,15 @@ def resolve_case(exp: Experiment, terrain: Terrain, vehicle: VehicleSpec, planne
     }
     ov = dict(exp.overrides)
     ov.update(extra_overrides or {})
+    # the plant (SPEC §11): the experiment's section, then its dotted keys among the overrides
+    # and grid points (plant.current.speed: 0.1), checked for this vehicle; absent = the model
+    plant = copy.deepcopy(exp.plant)
+    for k in [k for k in ov if isinstance(k, str) and (k == "plant" or k.startswith("plant."))]:
+        set_dotted(plant, k, ov.pop(k), exp.source)
     resolved = apply_overrides(resolved, ov, exp.source)
+    checked_plant = check_plant(plant, resolved["vehicle"], resolved["horizon"], exp.source)
+    if not is_nominal(checked_plant):  # a plant in which nothing acts is the model: the same case
+        resolved["plant"] = checked_plant
     check_horizon(resolved["horizon"], exp.source, "horizon", complete=True)
     settings_from_resolved(resolved)  # every section and key of the settings, typed
     prc = resolved["procedure"]
