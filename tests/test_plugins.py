@@ -179,6 +179,8 @@ BROKEN = {
     "read of no key": ({"neuroplan.solvers": {"warm": "np_fake_plugin:WarmSolver"}},
                        PLUGIN_SOURCE.replace('reads = ("cno.feas_tol",)', 'reads = ("cno.nope",)'),
                        "reads: cno.nope: no such key in section cno"),
+    "name of no folder": ({"neuroplan.solvers": {"My-Solver": "np_fake_plugin:WarmSolver"}}, PLUGIN_SOURCE,
+                          "My-Solver: a planner or solver name is lower-case letters"),
     "negative count": ({"neuroplan.solvers": {"warm": "np_fake_plugin:WarmSolver"}},
                        PLUGIN_SOURCE.replace('"tries": 1', '"tries": -1'), "settings.warmsolver.tries"),
 }

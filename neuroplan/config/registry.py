@@ -195,9 +195,11 @@ def get(kind: str, name: str, file=None, key: str | None = None, load: bool = Tr
         raise ConfigError(file, key or kind, f"unknown {what} {_show(name)} (known: {', '.join(known) or 'none'})")
     p = _unique(kind, name, found)
     if load:
-        p.load()
+        obj = p.load()
         if kind != "vehicles":
             _declarations(p)
+        elif not isinstance(obj, type):
+            raise ConfigError(p.where, p.value, f"expected a Vehicle class, got {type(obj).__name__}")
     return p
 
 
@@ -320,6 +322,9 @@ def _check_declarations(p: Plugin, obj: Any) -> tuple[dict, tuple[str, ...], str
     from .settings import SECTIONS, check_against_default, load_defaults
 
     where = p.where
+    if not _NAME.match(p.name):  # it names run folders: <terrain>-<vehicle>-<planner>-s<start>-...
+        raise ConfigError(where, p.name, "a planner or solver name is lower-case letters, digits and _ "
+                          "(at most 40, starting with a letter)")
     if not callable(obj):  # a planner or solver factory (a class or a function)
         raise ConfigError(where, p.value, f"expected a callable factory, got {type(obj).__name__}")
     settings = getattr(obj, "settings", None)
