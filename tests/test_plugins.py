@@ -304,9 +304,6 @@ def test_a_solver_plugin_runs_as_procedure_1_and_a_planner_plugin_in_the_runner(
     assert len(out.steps) == 2 and np.allclose(z, z[0])  # at rest, where it started
 
 
-@pytest.mark.xfail(strict=True, reason="planners/procedure.py (the lead's): Procedure 1's budget is cno.budget_s for "
-                   "planner 'ndp' and ipopt.budget_s for any other, so a solver plugin's run reads ipopt.budget_s, "
-                   "outside its identity (and planner 'cno' takes IPOPT's budget)")
 def test_a_solver_plugin_reads_nothing_outside_its_identity(installed, tmp_path):
     from test_planner_access import RecordingConfig, outside_identity
 

@@ -249,8 +249,9 @@ class ProcedurePlanner(Planner):
         self.prob_nav = shared_problem(resolved, V, "navigate", max_facets)
         self.prob_term = shared_problem(resolved, V, "terminal", max_facets)
         self.solvers = {"navigate": self.solver_factory(self.prob_nav), "terminal": self.solver_factory(self.prob_term)}
-        self.budget = (float(resolved["cno"]["budget_s"]) if resolved["run"]["planner"] == "ndp"
-                       else float(resolved["ipopt"]["budget_s"]))
+        # each solve's wall-clock budget: the solver's own (``budget_s``: cno.budget_s, ipopt.budget_s,
+        # a plugin's from its own settings), else one step, Tc: a plan must be ready before it is due
+        self.budget = float(getattr(self.solvers["navigate"], "budget_s", V.Tc))
         self.checker = procedure_checker(resolved, V, terrain)
         self.beta = float(self.gcfg["beta"])
         self.feas_tol = float(resolved["cno"]["feas_tol"])

@@ -23,6 +23,7 @@ class NDPSolver:
 
     def __init__(self, problem, resolved: dict):
         self.cno = CNO(problem, resolved["neuro"], resolved["cno"])
+        self.budget_s = float(resolved["cno"]["budget_s"])  # Procedure 1's wall-clock budget per solve
 
     def solve(self, pvec, warm, rng, budget_s, record=False) -> SolveResult:
         return self.cno.solve(pvec, warm, rng, budget_s, record)
