@@ -124,9 +124,13 @@ def figure(kind: str, table: pd.DataFrame):
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.8), constrained_layout=True)
     styles = ["-", "--", ":", "-."]
     vehicles = sorted(table["vehicle"].unique())
-    for (veh, planner), g in table.groupby(["vehicle", "planner"], sort=True):
+    groups = list(table.groupby(["vehicle", "planner"], sort=True))
+    mags = table["magnitude"].to_numpy(float)
+    span = float(np.ptp(mags)) if mags.size else 0.0
+    for idx, ((veh, planner), g) in enumerate(groups):
         g = g.sort_values("magnitude")
-        x = g["magnitude"].to_numpy(float)
+        # lines that coincide (every planner at success 1) stay apart: a small offset in x
+        x = g["magnitude"].to_numpy(float) + (idx - (len(groups) - 1) / 2) * 0.012 * (span or 1.0)
         label = f"{PLANNER_LABELS.get(planner, planner.upper())}" + (f" ({veh})" if len(vehicles) > 1 else "")
         ls = styles[vehicles.index(veh) % len(styles)]
         line = axes[0].plot(x, g["success_rate"], ls, marker="o", label=label)[0]
@@ -141,7 +145,7 @@ def figure(kind: str, table: pd.DataFrame):
     for ax, title in zip(axes, ("success rate (Wilson 95 %)", "share of runs that collided",
                                 "smallest clearance (m): mean, CVaR 10 %", "arrival (s), median, failures at Tp"),
                          strict=True):
-        ax.set_xlabel(xl)
+        ax.set_xlabel(xl + " (planners offset slightly in x)" if ax is axes[0] else xl)
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].set_ylim(-0.02, 1.02)
