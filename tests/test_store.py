@@ -194,7 +194,10 @@ def test_unreachable_run_is_a_failure_at_tp_and_plant_npz_keys_the_pair(tmp_path
     (unr / "metrics.json").write_text(json.dumps({"status": "unreachable", "success": False, "arrival_time_s": None,
                                                   "planner": "ndp", "terrain": "u"}))
     (unr / "COMPLETE").write_text("complete\n")
+    # as issue 38's driver writes it: steps.csv with no rows (trajectory.csv, its one row, is not read)
+    (unr / "steps.csv").write_text((ndp / "steps.csv").read_text().splitlines()[0] + "\n")
     rec = read_record(unr)
+    assert len(rec.steps) == 0 and rec.row["planning_steps"] == 0
     assert rec.row["status"] == "unreachable" and rec.row["success"] == 0
     assert rec.row["arrival_or_tp_s"] == 120.0 and rec.row["barn_score"] == 0.0
     # the DSP run of the same unreachable world pairs with it
