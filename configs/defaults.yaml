@@ -107,3 +107,8 @@ ipopt:
   max_iter: 300
   tol: 1.0e-8
   budget_s: 20.0
+fatrop:                        # SPEC §4.5 rev. 3: planner fatrop, the stage-wise form solved by CasADi's FATROP
+  multistart: 0                # S extra random starts
+  max_iter: 300
+  tol: 1.0e-8                  # on FATROP's scaled KKT error (as ipopt.tol on IPOPT's)
+  budget_s: 20.0               # s, wall clock per solve (Procedure 1's budget; FATROP stops by max_iter)

@@ -237,27 +237,22 @@ def solve_slsqp(P, res, cache, pvec, warm, rng, maxiter: int = 200, duals=None) 
 
 class BenchFatrop:
     """FATROP on the stage-wise form (:class:`~neuroplan.problems.stagewise.StagewiseProblem`)
-    of one HorizonProblem: started from the states that the inputs x0 roll out (primal only:
-    CasADi's FATROP interface takes no multipliers), with IPOPT's options where FATROP has
-    them (``ipopt.tol``, ``ipopt.max_iter``; FATROP's tol is, like IPOPT's, on its scaled KKT
-    error), the inequalities aimed at g <= -neuro.margin like IPOPT's and CNO's, and the
-    problem's functions compiled like every solver's (``problem.jit``); the returned inputs
-    and the path rows' multipliers are those of the single-shooting problem, judged like
-    every other solver's."""
+    of one HorizonProblem, the planner ``fatrop``'s :class:`~neuroplan.solvers.fatrop.FatropNLP`:
+    started from the states that the inputs x0 roll out (primal only: CasADi's FATROP
+    interface takes no multipliers), with IPOPT's options where FATROP has them (``ipopt.tol``,
+    ``ipopt.max_iter``; FATROP's tol is, like IPOPT's, on its scaled KKT error), the
+    inequalities aimed at g <= -neuro.margin like IPOPT's and CNO's, and the problem's
+    functions compiled like every solver's (``problem.jit``); the returned inputs and the path
+    rows' multipliers are those of the single-shooting problem, judged like every other solver's."""
 
     def __init__(self, P, res: dict):
-        from ..problems.stagewise import FATROP_OPTS, StagewiseProblem
-        self.sw = StagewiseProblem(P)
-        opts = {**FATROP_OPTS, "fatrop.tol": float(res["ipopt"]["tol"]), "fatrop.max_iter": int(res["ipopt"]["max_iter"])}
-        self.solver = self.sw.nlpsol("fatrop", "fatrop", opts)
-        self.margin = float(res["neuro"]["margin"])
+        from ..solvers.fatrop import FatropNLP
+        self.nlp = FatropNLP(P, float(res["ipopt"]["tol"]), int(res["ipopt"]["max_iter"]), float(res["neuro"]["margin"]))
+        self.sw = self.nlp.sw
 
     def run(self, x0: np.ndarray, pvec: np.ndarray) -> Solved:
-        sw = self.sw
-        sol = self.solver(x0=sw.lift(x0, pvec), p=np.asarray(pvec, float), **sw.bounds(pvec, self.margin))
-        w = np.asarray(sol["x"].full(), float).ravel()
-        lam, mu = sw.ss_multipliers(np.asarray(sol["lam_g"].full(), float).ravel())
-        return Solved(sw.inputs(w), lam, mu)
+        x, lam, mu, _, _ = self.nlp.run(x0, pvec)
+        return Solved(x, lam, mu)
 
 
 def _fatrop(P, res, cache) -> BenchFatrop:

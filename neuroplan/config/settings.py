@@ -147,6 +147,16 @@ class IpoptSettings:
 
 
 @dataclass(frozen=True)
+class FatropSettings:
+    """SPEC §4.5 revision 3: planner fatrop's solver (CasADi's FATROP on the stage-wise form)."""
+
+    multistart: int
+    max_iter: int
+    tol: float
+    budget_s: float
+
+
+@dataclass(frozen=True)
 class Settings:
     """All planner settings of one run, typed (sections of ``configs/defaults.yaml``)."""
 
@@ -157,6 +167,7 @@ class Settings:
     procedure: ProcedureSettings
     dsp: DspSettings
     ipopt: IpoptSettings
+    fatrop: FatropSettings
 
 
 #: section name -> its dataclass
@@ -224,7 +235,7 @@ _POSITIVE = {
     "neuro.max_steps", "neuro.tol", "neuro.dual_rate", "neuro.qp_iters", "neuro.stages_from_K", "cno.particles", "cno.max_iterations", "cno.stall_iterations",
     "cno.feas_tol", "cno.polish_rho_max", "cno.polish_candidates", "cno.wavelet_g", "cno.wavelet_zeta", "cno.budget_s", "procedure.success_pos",
     "procedure.success_psi", "procedure.rest_frac", "procedure.dense_samples", "problem.between_samples", "dsp.n", "dsp.accel_factor",
-    "ipopt.max_iter", "ipopt.tol", "ipopt.budget_s",
+    "ipopt.max_iter", "ipopt.tol", "ipopt.budget_s", "fatrop.max_iter", "fatrop.tol", "fatrop.budget_s",
 }
 _CHOICES = {"neuro.metric": ("newton", "gauss_newton", "identity"),
             "neuro.projection": ("auto", "dense", "stages"),
