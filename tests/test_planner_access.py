@@ -5,7 +5,7 @@ Every built-in planner runs on a tiny case with a resolved config that records e
 through ``get``, ``items``, ``values``, iteration, ``dict()``, ``{**...}``, ``json.dumps`` and
 ``deepcopy``). A read outside the case's identity (:func:`neuroplan.config.identity.case_identity`)
 is a setting that changes the planner's results but not its run id, so that a rerun would skip
-the changed case as complete: the test fails on it. DSP runs to its end; NDP and IPOPT for two
+the changed case as complete: the test fails on it. DSP runs to its end; NDP, IPOPT and FATROP for two
 receding-horizon steps (Tp = 2 Tc), on the UWV and the ASV.
 
 The test asks the identity itself (``case_identity``'s keys), not the registry's declarations,
@@ -119,7 +119,7 @@ def _run_recorded(planner: str, vehicle: str) -> tuple[set, dict]:
 
 
 @pytest.mark.parametrize("vehicle", ["uwv", "asv"])
-@pytest.mark.parametrize("planner", ["dsp", "ndp", "ipopt"])
+@pytest.mark.parametrize("planner", ["dsp", "ndp", "ipopt", "fatrop"])
 def test_a_planner_reads_nothing_outside_its_identity(planner, vehicle):
     log, resolved = _run_recorded(planner, vehicle)
     assert any(r.startswith("problem.") for r in log)  # the recording sees the planner's reads
