@@ -87,6 +87,7 @@ class ProblemView(Protocol):
     n_h: int  #: number of equality rows
     K: int  #: horizon steps
     m: int  #: inputs per step
+    n_param: int  #: length of the parameter vector pvec
 
     def fgh(self, X: np.ndarray, pvec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Scaled objective f (M,), inequalities g (M, n_g), equalities h (M, n_h)."""
