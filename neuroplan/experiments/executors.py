@@ -10,15 +10,24 @@ the sweep and experiment drivers contain no backend-specific code:
   one worker per core by default, BLAS/OpenMP thread counts pinned to 1 in the workers
   (set in the parent's environment while workers are spawned, since numpy reads them when
   it is first imported, which in a spawned worker happens before any initializer runs).
-  Workers ignore SIGINT (the driver decides what a Ctrl-C means) and exit by themselves
-  within a second if the driver dies (even by SIGKILL), so that a killed sweep leaves no
-  orphans computing cases behind its back.
+  Workers ignore SIGINT (the driver decides what a Ctrl-C means) and die with the driver,
+  even when it is killed by SIGKILL: on Linux the kernel sends them SIGKILL when it dies
+  (``prctl(PR_SET_PDEATHSIG)``, :func:`die_with_parent`), elsewhere a watchdog thread sees
+  the parent change within a second. The progress of running cases comes back through a
+  plain ``multiprocessing`` queue handed to the workers when they start, not through a
+  ``Manager``: a manager is a server process of its own, which outlived a killed driver
+  (re-parented to init, and holding multiprocessing's resource tracker alive with it;
+  issue 38). With the workers gone, the resource tracker sees its pipe close and exits too,
+  so a killed sweep leaves no process behind.
 * ``dask``    — :class:`DaskExecutor`: ``distributed.Client(...).get_executor()`` on an
   existing cluster (``scheduler="tcp://HOST:PORT"``) or on a ``LocalCluster`` of
   ``dask_local`` single-threaded worker processes on this machine. Dask is optional: asking
   for it without ``distributed`` installed raises :class:`~neuroplan.config.ConfigError`.
   On a remote cluster the output folder must be on a file system every worker sees (the
-  workers write the run folders).
+  workers write the run folders). A local cluster's scheduler and nannies are threads of
+  the driver; its worker processes hold a pipe from it and exit at once when it closes
+  (``distributed.process.AsyncProcess``), so a killed driver leaves none behind either
+  (tests/test_orphans.py).
 
 Calls must take and return plain data (the resolved case dict, the metrics dict), never
 solver objects. Every executor here also has ``workers`` (how many calls it runs at once,
@@ -35,6 +44,7 @@ import logging
 import multiprocessing as mp
 import os
 import signal
+import sys
 import threading
 import time
 
@@ -117,34 +127,88 @@ def _preserved_environ():
                 os.environ[k] = v
 
 
+#: exit status of a worker that finds its driver gone
+EXIT_ORPHANED = 70
+#: prctl option (linux/prctl.h)
+_PR_SET_PDEATHSIG = 1
+#: the progress queue of this worker process (set by :func:`init_worker`; None elsewhere)
+_PROGRESS_QUEUE = None
+
+
 def _watch_parent(parent_pid: int, period_s: float = 0.5) -> None:
     while True:
         time.sleep(period_s)
         if os.getppid() != parent_pid:
-            os._exit(70)  # the driver is gone: stop now (a half-built temp folder is ignored)
+            os._exit(EXIT_ORPHANED)  # the driver is gone: stop now (a half-built temp folder is ignored)
 
 
-def init_worker(parent_pid: int | None = None) -> None:
-    """Initializer of process-pool workers: threads pinned, SIGINT ignored, orphan watchdog."""
+def die_with_parent(parent_pid: int) -> bool:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux
+    ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` through ctypes); exit at once if the parent is already
+    gone (it may have died before the request). Returns whether the request was made.
+
+    The signal comes when the parent *thread* that started this process ends: process-pool
+    workers are started by ``submit`` in the driver's thread running the cases, which
+    outlives the pool. A worker killed this way may leave a hidden temp folder, which every
+    reader ignores and the next start removes.
+    """
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:
+        os._exit(EXIT_ORPHANED)
+    return armed
+
+
+def init_worker(parent_pid: int | None = None, progress_queue=None) -> None:
+    """Initializer of process-pool workers: threads pinned, SIGINT ignored, death with the
+    parent (:func:`die_with_parent`, plus a watchdog thread where the kernel cannot do it),
+    and the driver's progress queue (:func:`worker_progress_queue`)."""
+    global _PROGRESS_QUEUE
     os.environ.update({v: "1" for v in THREAD_VARS})
     with contextlib.suppress(ValueError, OSError):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if parent_pid is not None:
+    if parent_pid is not None and not die_with_parent(parent_pid):
         threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True, name="parent-watch").start()
+    if progress_queue is not None:
+        progress_queue.cancel_join_thread()  # never wait at exit for progress nobody reads any more
+    _PROGRESS_QUEUE = progress_queue
+
+
+def worker_progress_queue():
+    """The driver's progress queue in a process-pool worker (None in any other process)."""
+    return _PROGRESS_QUEUE
 
 
 class ProcessExecutor(cf.ProcessPoolExecutor):
     """``ProcessPoolExecutor`` on the ``spawn`` context, ``jobs`` workers (default: one per
-    core), BLAS/OpenMP threads pinned to 1 in the workers (see module docstring)."""
+    core), BLAS/OpenMP threads pinned to 1 in the workers (see module docstring).
 
-    def __init__(self, jobs: int | None = None) -> None:
+    ``progress``: give the workers a ``multiprocessing`` queue (``progress_queue``, which only
+    the driver reads) for the progress of running cases; see :func:`worker_progress_queue`.
+    """
+
+    def __init__(self, jobs: int | None = None, progress: bool = False) -> None:
         self.workers = max(1, int(jobs or os.cpu_count() or 1))
-        super().__init__(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                         initializer=init_worker, initargs=(os.getpid(),))
+        ctx = mp.get_context("spawn")
+        self.progress_queue = ctx.Queue() if progress else None
+        super().__init__(max_workers=self.workers, mp_context=ctx,
+                         initializer=init_worker, initargs=(os.getpid(), self.progress_queue))
 
     def submit(self, fn, /, *args, **kwargs) -> cf.Future:
         with pinned_threads():  # workers are spawned on demand, inside submit
             return super().submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        super().shutdown(wait=wait, cancel_futures=cancel_futures)
+        if self.progress_queue is not None and wait:
+            with contextlib.suppress(Exception):
+                self.progress_queue.close()
 
     def abandon(self) -> None:
         procs = list((getattr(self, "_processes", None) or {}).values())
@@ -155,6 +219,9 @@ class ProcessExecutor(cf.ProcessPoolExecutor):
         for p in procs:
             with contextlib.suppress(Exception):
                 p.join(5)
+        if self.progress_queue is not None:
+            with contextlib.suppress(Exception):
+                self.progress_queue.close()
 
 
 # ----------------------------------------------------------------------------- dask
@@ -257,19 +324,20 @@ def check_executor(kind: str, jobs: int | None = None, scheduler: str | None = N
 
 
 def make_executor(kind: str = "process", jobs: int | None = None, scheduler: str | None = None,
-                  dask_local: int | None = None) -> cf.Executor:
+                  dask_local: int | None = None, progress: bool = False) -> cf.Executor:
     """The executor of backend ``kind`` (``process`` | ``serial`` | ``dask``).
 
     ``jobs``: process workers (default: one per core); for ``dask`` without ``scheduler`` or
     ``dask_local`` it is the size of the local cluster. ``scheduler``: address of an existing
-    Dask cluster. ``dask_local``: workers of a LocalCluster on this machine. Bad options, or
+    Dask cluster. ``dask_local``: workers of a LocalCluster on this machine. ``progress``: a
+    process pool gets a progress queue (``progress_queue``). Bad options, or
     ``dask`` without Dask installed, raise :class:`~neuroplan.config.ConfigError`.
     """
     check_executor(kind, jobs, scheduler, dask_local)
     if kind == "serial":
         return SerialExecutor()
     if kind == "process":
-        return ProcessExecutor(jobs)
+        return ProcessExecutor(jobs, progress=progress)
     return DaskExecutor(scheduler, dask_local or jobs or os.cpu_count() or 1)
 
 
