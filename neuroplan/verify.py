@@ -114,6 +114,7 @@ class VerifyResult:
     final_heading_error_rad: float = float("nan")
     final_rest_ratio: float = float("nan")  # max |nu_j| / nu_scale_j on the final row
     arrived: bool = False
+    unreachable: bool = False  # metrics.json status "unreachable": no route, nothing ran (issue 38)
     # (e) honesty: the run folder's metrics.json agrees with the recomputed values
     honest: bool = False
     messages: list[str] = field(default_factory=list)
@@ -137,7 +138,8 @@ class VerifyResult:
             return "FAIL(" + ",".join(failed) + ")"
         notes = [n for n, on in (("collision reported", self.collision_reported),
                                  ("bounds reported", self.bounds_status == "reported"),
-                                 ("goal missed", not self.arrived)) if on]
+                                 ("unreachable", self.unreachable),
+                                 ("goal missed", not self.arrived and not self.unreachable)) if on]
         return "PASS(" + ", ".join(notes) + ")" if notes else "PASS"
 
 
@@ -393,6 +395,9 @@ def verify_run(run: str | os.PathLike | Run, model: str = "plant", strict: bool 
                             f"(<= {proc['success_pos']:g}), heading error {res.final_heading_error_rad:.3g} rad "
                             f"(<= {proc['success_psi']:g}), speed {res.final_rest_ratio:.3g} of bound "
                             f"(<= {proc['rest_frac']:g})")
+        if run.metrics.get("status") == "unreachable":  # the driver's folder of a start with no route
+            res.unreachable = True
+            res.messages[-1] = f"unreachable: {run.metrics.get('reason', 'no route from the start to the goal')}"
 
     # (e) honesty -------------------------------------------------------------------
     res.honest = _check_honesty(run.metrics, res)

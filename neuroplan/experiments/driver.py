@@ -7,13 +7,25 @@ resolved case (plain data) and build their own solver objects. Each case's gener
 from :func:`~neuroplan.config.case_seed`, so results do not depend on executor, worker count or order.
 Run folders are written atomically (results.write_run_folder); a complete folder is skipped
 unless ``force``.
+
+Unreachable worlds (SPEC §9, revision 3; issue 38): in an experiment of several terrains, a
+start of a terrain from which no path leads to the goal for a vehicle
+(:class:`~neuroplan.world.gridpath.NoRouteError`) is not bad input: each of its cases gets a
+run folder of status ``unreachable`` (:func:`write_unreachable`), written by the driver
+without running a planner, and the other cases run. The folder is an ordinary complete run
+folder, so that every reader (metrics.csv, figures, report, verify, summaries) takes it as
+it is: ``metrics.json`` has ``"status": "unreachable"``, ``"success": false`` and
+``"reason"`` (the one-line error an experiment of one terrain exits 2 with); the vehicle
+never moved, so ``trajectory.csv`` is its start state at rest at t = 0 (one row) and
+``steps.csv`` has no rows. It counts as a failure (``--strict``: exit 1). In an experiment
+of one terrain no path stays bad input (exit 2, nothing written).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
-import multiprocessing as mp
 import os
+import queue
 import signal
 import sys
 import threading
@@ -38,26 +50,49 @@ from .executors import abandon, executor_workers, make_executor
 
 #: exit code of an interrupted run or sweep
 EXIT_INTERRUPTED = 130
+#: exit code of a run or sweep stopped by SIGTERM (128 + 15, what a shell reports when it kills)
+EXIT_TERMINATED = 128 + int(signal.SIGTERM)
 
 
-def expand_cases(exp: Experiment, extra_overrides: dict | None = None) -> list[dict]:
-    """Every case of the grid as a resolved run config, validated."""
+#: ``metrics.json`` status of a case whose start has no route to the goal
+UNREACHABLE = "unreachable"
+
+
+def expand_cases(exp: Experiment, extra_overrides: dict | None = None, unreachable: dict | None = None,
+                 blocked: dict | None = None) -> list[dict]:
+    """Every case of the grid as a resolved run config, validated.
+
+    A start with no path to the goal (:class:`~neuroplan.world.gridpath.NoRouteError`) is
+    bad input unless ``unreachable`` (a dict) is given: then its cases stay in the grid and
+    ``unreachable`` maps each one's run id to the reason (the error's one line); ``blocked``
+    (optional) gets ``(terrain index, vehicle index, start) -> NoRouteError``. A start the
+    experiment does not use makes no case, and then its lack of a route is no error either.
+    Every other bad input raises :class:`~neuroplan.config.ConfigError`.
+    """
     from ..config import vehicle_from_resolved
     from ..vehicles import make_vehicle
-    from ..world.gridpath import plan_routes
+    from ..world.gridpath import NoRouteError, try_routes
 
     defaults = load_defaults()
     cases = []
-    for terrain in exp.terrains:
+    for ti, terrain in enumerate(exp.terrains):
         starts = exp.starts if exp.starts is not None else tuple(range(len(terrain.starts)))
-        for vspec in exp.vehicles:
+        for vi, vspec in enumerate(exp.vehicles):
             probe = resolve_case(exp, terrain, vspec, exp.planners[0], starts[0], exp.seeds[0], extra_overrides, defaults)
             # placement, reachability and corridors of every start (raises ConfigError)
-            plan_routes(terrain, make_vehicle(vehicle_from_resolved(probe)), probe["geometry"])
+            routes = try_routes(terrain, make_vehicle(vehicle_from_resolved(probe)), probe["geometry"])
+            no_route = {i: r for i, r in enumerate(routes) if isinstance(r, NoRouteError)}
+            if no_route and unreachable is None:
+                raise next(iter(no_route.values()))
+            if blocked is not None:
+                blocked.update({(ti, vi, s): no_route[s] for s in starts if s in no_route})
             for planner in exp.planners:
                 for s in starts:
                     for seed in exp.seeds:
-                        cases.append(resolve_case(exp, terrain, vspec, planner, s, seed, extra_overrides, defaults))
+                        case = resolve_case(exp, terrain, vspec, planner, s, seed, extra_overrides, defaults)
+                        if s in no_route:
+                            unreachable[run_id(case)] = str(no_route[s])
+                        cases.append(case)
     return cases
 
 
@@ -72,7 +107,12 @@ def run_case(resolved: dict, out_dir: str, progress_queue=None) -> dict:
 
     A case that raises leaves ``<run_id>/traceback.txt`` (and its resolved config.yaml) in an
     incomplete run folder, which every reader ignores and a rerun replaces, then re-raises.
+    Without ``progress_queue``, a process-pool worker reports to its pool's queue
+    (:func:`~neuroplan.experiments.executors.worker_progress_queue`).
     """
+    if progress_queue is None:
+        from .executors import worker_progress_queue
+        progress_queue = worker_progress_queue()
     try:
         return _run_case(resolved, out_dir, progress_queue)
     except Exception:
@@ -109,10 +149,35 @@ def _run_case(resolved: dict, out_dir: str, progress_queue=None) -> dict:
 
     out = run_planner(resolved, rng, progress)
     wall = time.perf_counter() - t0
-    metrics = compute_metrics(resolved, out.trajectory, out.steps, wall)
+    metrics = compute_metrics(resolved, out.trajectory, out.steps, wall, plant=out.plant or None)
     metrics["run_id"] = rid
     write_run_folder(Path(out_dir) / rid, resolved, out.trajectory, out.steps, out.neurons, metrics,
-                     plans=out.plans or None)
+                     plans=out.plans or None, plant=out.plant or None)
+    return metrics
+
+
+def write_unreachable(resolved: dict, out_dir: str | os.PathLike, reason: str) -> dict:
+    """Write the run folder of a case whose start has no route (status ``unreachable``, see
+    the module docstring); returns its metrics. No planner runs and nothing is drawn from
+    the case's random stream."""
+    import pandas as pd
+
+    from ..config import vehicle_from_resolved
+    from ..results import STEPS_COLUMNS, trajectory_columns
+    from ..vehicles import make_vehicle
+
+    rid = run_id(resolved)
+    vehicle = make_vehicle(vehicle_from_resolved(resolved))
+    start = resolved["terrain"]["starts"][int(resolved["run"]["start"])]
+    z0 = np.asarray(vehicle.rest_state(*map(float, start[:3])), float)
+    cols = trajectory_columns(resolved)
+    row = np.zeros(len(cols))
+    row[1:1 + len(z0)] = z0  # t = 0, the start at rest, no input (the last row's input is never executed)
+    trajectory = pd.DataFrame([row], columns=list(cols))
+    steps = pd.DataFrame({c: pd.Series(dtype=float) for c in STEPS_COLUMNS})
+    metrics = compute_metrics(resolved, trajectory, steps, 0.0)
+    metrics.update(success=False, status=UNREACHABLE, reason=str(reason), run_id=rid)
+    write_run_folder(Path(out_dir) / rid, resolved, trajectory, steps, {}, metrics)
     return metrics
 
 
@@ -144,24 +209,37 @@ def stale_run_dirs(out: Path, cases: list[dict]) -> list[Path]:
     return [d for d in complete_run_dirs(out) if d.name not in ids]
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM while cases run (a scheduler's time limit, ``kill``): abandon them now."""
+
+
 class _Interrupt:
     """SIGINT while cases run: the first press sets ``count`` (running cases finish, nothing
-    new starts), the second raises ``KeyboardInterrupt`` (running cases are abandoned)."""
+    new starts), the second raises ``KeyboardInterrupt`` (running cases are abandoned).
+    SIGTERM raises :class:`Terminated` at once (abandoned as by a second Ctrl-C: a scheduler
+    that sends it kills for good soon after)."""
 
     def __init__(self, say):
         self.count = 0
         self._say = say
         self._old = None
+        self._old_term = None
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
             self._old = signal.signal(signal.SIGINT, self._handle)
+            self._old_term = signal.signal(signal.SIGTERM, self._terminate)
         return self
 
     def __exit__(self, *exc):
         if self._old is not None:
             signal.signal(signal.SIGINT, self._old)
+        if self._old_term is not None:
+            signal.signal(signal.SIGTERM, self._old_term)
         return False
+
+    def _terminate(self, signum, frame):
+        raise Terminated
 
     def _handle(self, signum, frame):
         self.count += 1
@@ -174,10 +252,11 @@ class _Interrupt:
 @dataclass
 class Execution:
     """What :func:`execute_cases` saw: failed cases (``run_id: error``) and whether it was
-    interrupted."""
+    interrupted (Ctrl-C or SIGTERM; ``terminated``: by SIGTERM)."""
 
     failures: list[str] = field(default_factory=list)
     interrupted: bool = False
+    terminated: bool = False
 
 
 class _ToBar:
@@ -192,7 +271,7 @@ class _ToBar:
 
 def execute_cases(cases: list[dict], out: Path, executor: str = "process", jobs: int | None = None,
                   scheduler: str | None = None, dask_local: int | None = None, force: bool = False,
-                  quiet: bool = False, label: str = "") -> Execution:
+                  quiet: bool = False, label: str = "", unreachable: dict | None = None) -> Execution:
     """Run every case whose run folder in ``out`` is not complete (all if ``force``).
 
     The one execution loop of ``neuroplan run`` and ``neuroplan sweep``: cases go to a
@@ -203,7 +282,9 @@ def execute_cases(cases: list[dict], out: Path, executor: str = "process", jobs:
     next start). Workers receive the resolved case dict only. A rich progress bar shows the
     experiment and, for process and serial executors, each running case's simulated time,
     waypoint and last solve time. A crashed case is recorded in ``failures`` and costs the
-    others nothing.
+    others nothing. The cases in ``unreachable`` (run id -> reason, from :func:`expand_cases`)
+    get their folder from :func:`write_unreachable` here, before any other case runs; a
+    complete folder whose status no longer fits (unreachable or not) is written again.
     """
     from rich.progress import (
         BarColumn,
@@ -214,17 +295,26 @@ def execute_cases(cases: list[dict], out: Path, executor: str = "process", jobs:
         TimeRemainingColumn,
     )
 
-    todo = [c for c in cases if force or not is_complete(out / run_id(c))]
+    unreachable = unreachable or {}
+    todo = [c for c in cases if force or not is_complete(out / run_id(c))
+            or (run_id(c) in unreachable) != (_status(out / run_id(c)) == UNREACHABLE)]
     skipped = len(cases) - len(todo)
     result = Execution()
+    for case in [c for c in todo if run_id(c) in unreachable]:
+        rid = run_id(case)
+        try:
+            write_unreachable(case, out, unreachable[rid])
+        except Exception as exc:
+            _keep_traceback(out / rid, case)
+            result.failures.append(f"{rid}: {type(exc).__name__}: {exc}")
+    todo = [c for c in todo if run_id(c) not in unreachable]
     if not todo:
         return result
     if executor == "process":
         jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
         if jobs == 1:
             executor = "serial"
-    ex = make_executor(executor, jobs, scheduler, dask_local)
-    manager = None
+    ex = make_executor(executor, jobs, scheduler, dask_local, progress=executor == "process" and not quiet)
     abandoned = False
     try:
         columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
@@ -249,18 +339,21 @@ def execute_cases(cases: list[dict], out: Path, executor: str = "process", jobs:
                     case_tasks[rid] = bar.add_task(f"  {rid}", total=None, info="")
                 bar.update(case_tasks[rid], info=f"t={t:6.1f}s wp={w} solve={st * 1e3:5.0f}ms")
 
-            queue_ = None
-            if executor == "serial":
-                queue_ = _ToBar(show_case)
-            elif executor == "process" and not quiet:
-                manager = mp.get_context("spawn").Manager()
-                queue_ = manager.Queue()
+            # serial: straight into the bar; process pool: the pool's own queue (see
+            # executors.ProcessExecutor: a plain multiprocessing queue, no Manager process)
+            queue_ = _ToBar(show_case) if executor == "serial" else None
+            progress = getattr(ex, "progress_queue", None)
 
             def drain() -> None:
-                if queue_ is None or isinstance(queue_, _ToBar):
+                if progress is None:
                     return
-                while not queue_.empty():
-                    show_case(*queue_.get())
+                while True:
+                    try:
+                        rid, t, w, st = progress.get_nowait()
+                    except (queue.Empty, OSError, ValueError, EOFError):
+                        return
+                    if rid in pending.values():  # not a case that already finished
+                        show_case(rid, t, w, st)
 
             show()
             waiting = deque(todo)
@@ -307,26 +400,28 @@ def execute_cases(cases: list[dict], out: Path, executor: str = "process", jobs:
                                 bar.remove_task(case_tasks.pop(rid))
                             bar.advance(task)
                         state["running"] = sum(not f.done() for f in pending)
-                except KeyboardInterrupt:
+                except KeyboardInterrupt as exc:
                     result.interrupted = abandoned = True
+                    result.terminated = isinstance(exc, Terminated)
                     say(f"abandoning {sum(not f.done() for f in pending) + in_submit} running case(s)")
                     abandon(ex)
             show()
     finally:
         if not abandoned:
             ex.shutdown(wait=True)
-        if manager is not None:
-            manager.shutdown()
     return result
 
 
 def outcome_code(out: Path, cases: list[dict], run: Execution, strict: bool = False) -> int:
     """The exit code of a run or sweep (SPEC §9, revision 2), naming on stderr every case that
     crashed, is missing, or (``strict``) missed its goal: 0 every case ran; 1 a case crashed
-    or is missing, or with ``strict`` missed its goal; 130 interrupted."""
+    or is missing, or with ``strict`` missed its goal; 130 interrupted; 143 terminated (SIGTERM)."""
     for f in run.failures:
         print(f"neuroplan: case crashed: {f} (traceback in {out / f.split(':', 1)[0] / TRACEBACK_FILE})",
               file=sys.stderr)
+    if run.terminated:
+        print(f"neuroplan: terminated (SIGTERM); run it again to finish it ({out})", file=sys.stderr)
+        return EXIT_TERMINATED
     if run.interrupted:
         print(f"neuroplan: interrupted; run it again to finish it ({out})", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -334,11 +429,17 @@ def outcome_code(out: Path, cases: list[dict], run: Execution, strict: bool = Fa
     missing = [run_id(c) for c in cases if run_id(c) not in crashed and not is_complete(out / run_id(c))]
     for rid in missing:
         print(f"neuroplan: case missing: {rid} (no complete run folder in {out})", file=sys.stderr)
-    missed = [run_id(c) for c in cases if is_complete(out / run_id(c)) and not _succeeded(out / run_id(c))]
+    done = [run_id(c) for c in cases if is_complete(out / run_id(c))]
+    blocked = [rid for rid in done if _status(out / rid) == UNREACHABLE]
+    missed = [rid for rid in done if rid not in blocked and not _succeeded(out / rid)]
+    strict_note = "; --strict: failing" if strict else ""
+    if blocked:
+        print(f"neuroplan: {len(blocked)} case(s) unreachable: no route from the start to the goal "
+              f"(a result, counted as a failure{strict_note}): " + ", ".join(blocked), file=sys.stderr)
     if missed:
-        print(f"neuroplan: {len(missed)} case(s) missed the goal (a result{'; --strict: failing' if strict else ''}): "
+        print(f"neuroplan: {len(missed)} case(s) missed the goal (a result{strict_note}): "
               + ", ".join(missed), file=sys.stderr)
-    return 1 if (crashed or missing or (strict and missed)) else 0
+    return 1 if (crashed or missing or (strict and (missed or blocked))) else 0
 
 
 def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bool = False,
@@ -347,9 +448,13 @@ def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bo
 
     exp = load_experiment(path)
     check_executor(executor, jobs, None, None)
-    cases = expand_cases(exp)
+    # several terrains: a start without a route is a case of status unreachable; one: bad input
+    unreachable = {} if len(exp.terrains) > 1 else None
+    cases = expand_cases(exp, unreachable=unreachable)
     out = check_output(exp)
-    run = execute_cases(cases, out, executor, jobs, force=force, quiet=quiet, label=exp.name)
+    from .sweep import clean_stale_temp
+    clean_stale_temp(out)  # the temp folders of a killed run's workers
+    run = execute_cases(cases, out, executor, jobs, force=force, quiet=quiet, label=exp.name, unreachable=unreachable)
     stale = stale_run_dirs(out, cases)
     if stale and prune:
         import shutil
@@ -373,6 +478,16 @@ def _succeeded(run_dir: Path) -> bool:
         return False
 
 
+def _status(run_dir: Path) -> str | None:
+    """``metrics.json``'s ``status`` of a run folder (None: a run that ran, or no folder)."""
+    import json
+    try:
+        status = json.loads((run_dir / "metrics.json").read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return status if isinstance(status, str) else None
+
+
 def print_summary(out: Path, cases: list[dict]) -> None:
     import pandas as pd
 
@@ -383,7 +498,9 @@ def print_summary(out: Path, cases: list[dict]) -> None:
     ids = {run_id(c) for c in cases}
     if "run_id" in df.columns:
         df = df[df["run_id"].isin(ids)]
-    cols = [c for c in ("terrain", "vehicle", "planner", "start", "seed", "success", "arrival_time_s",
+    if "status" in df.columns:
+        df = df.assign(status=df["status"].fillna(""))
+    cols = [c for c in ("terrain", "vehicle", "planner", "start", "seed", "status", "success", "arrival_time_s",
                         "max_input_ratio", "max_velocity_ratio", "fallbacks", "fallback_rate", "input_tv_per_s",
                         "solve_time_median_s") if c in df.columns]
     from rich.console import Console

@@ -40,9 +40,14 @@ start; readers ignore them anyway. Each case's generator is ``config.case_seed``
 seed and the case's config hash), so results do not depend on executor, worker count or
 order.
 
+Unreachable worlds as ``neuroplan run`` (SPEC §9, revision 3): when the sweep's cases span
+several terrains (the base's list, or ``terrains`` swept), a start with no route to the goal
+gives cases of status ``unreachable`` (``driver.write_unreachable``) and the others run;
+when they all share one terrain, no route stays bad input.
+
 Exit codes as ``neuroplan run`` (SPEC §9, revision 2): 0 every case ran; 1 a case crashed
-or is missing (named), or with ``--strict`` missed its goal; 2 bad input
-(:class:`~neuroplan.config.ConfigError`, nothing written); 130 interrupted.
+or is missing (named), or with ``--strict`` missed its goal or was unreachable; 2 bad input
+(:class:`~neuroplan.config.ConfigError`, nothing written); 130 interrupted; 143 terminated.
 """
 
 from __future__ import annotations
@@ -185,29 +190,43 @@ def _frozen(v: Any) -> str:
     return json.dumps(v, sort_keys=True, default=str)
 
 
-def _resolve_all(exp: Experiment, overrides: dict, defaults: dict) -> list[dict]:
-    """The cases of ``exp`` in ``driver.expand_cases`` order, without re-planning routes."""
+def _resolve_all(exp: Experiment, overrides: dict, defaults: dict, blocked: dict | None = None,
+                 unreachable: dict | None = None) -> list[dict]:
+    """The cases of ``exp`` in ``driver.expand_cases`` order, without re-planning routes; the
+    cases of the starts in ``blocked`` (from ``expand_cases`` of the same routes) go into
+    ``unreachable`` (run id -> reason)."""
     cases = []
-    for terrain in exp.terrains:
+    for ti, terrain in enumerate(exp.terrains):
         starts = exp.starts if exp.starts is not None else tuple(range(len(terrain.starts)))
-        for vspec in exp.vehicles:
+        for vi, vspec in enumerate(exp.vehicles):
             for planner in exp.planners:
                 for st in starts:
                     for seed in exp.seeds:
-                        cases.append(resolve_case(exp, terrain, vspec, planner, st, seed, overrides, defaults))
+                        case = resolve_case(exp, terrain, vspec, planner, st, seed, overrides, defaults)
+                        if blocked and (ti, vi, st) in blocked:
+                            unreachable[run_id(case)] = str(blocked[(ti, vi, st)])
+                        cases.append(case)
     return cases
 
 
-def sweep_cases(s: Sweep) -> list[tuple[dict, dict]]:
+def sweep_cases(s: Sweep, unreachable: dict | None = None) -> list[tuple[dict, dict]]:
     """``(grid point, resolved case)`` for every case of the sweep, in grid order, all
-    validated (ConfigError otherwise); two grid points giving the same case are refused."""
+    validated (ConfigError otherwise); two grid points giving the same case are refused.
+
+    ``unreachable`` (a dict): when the cases span several terrains, the cases of a start with
+    no route to the goal are kept and their run ids mapped to the reason here; without it,
+    or when every case has the same terrain, no route is bad input (the first one raised).
+    """
     from .driver import expand_cases
 
     defaults = load_defaults()
     experiments: dict[str, Experiment] = {}
-    routed: set[str] = set()
+    routed: dict[str, dict] = {}  # route key -> its blocked starts
     pairs: list[tuple[dict, dict]] = []
     seen: dict[str, dict] = {}
+    found: dict[str, str] = {}  # run id -> reason, for the cases of a start without a route
+    first_blocked: ConfigError | None = None
+    terrains: set[str] = set()
     for point in s.points:
         top = {k: v for k, v in point.items() if k in TOP_LEVEL_KEYS}
         dotted = {k: v for k, v in point.items() if "." in k}
@@ -223,12 +242,16 @@ def sweep_cases(s: Sweep) -> list[tuple[dict, dict]]:
             route_key = _frozen([{k: v for k, v in top.items() if k in _ROUTE_TOP_KEYS},
                                  {k: v for k, v in dotted.items() if k.split(".")[0] in _ROUTE_SECTIONS}])
             if route_key in routed:
-                cases = _resolve_all(exp, dotted, defaults)
+                cases = _resolve_all(exp, dotted, defaults, routed[route_key], found)
             else:
-                cases = expand_cases(exp, dotted)
-                routed.add(route_key)
+                blocked: dict = {}
+                cases = expand_cases(exp, dotted, unreachable=found, blocked=blocked)
+                routed[route_key] = blocked
+                if blocked and first_blocked is None:
+                    first_blocked = _blame(next(iter(blocked.values())), s, point)
         except ConfigError as exc:
             raise _blame(exc, s, point) from None
+        terrains.update(_frozen(t.to_dict()) for t in exp.terrains)
         for case in cases:
             rid = run_id(case)
             if rid in seen:
@@ -236,6 +259,10 @@ def sweep_cases(s: Sweep) -> list[tuple[dict, dict]]:
                                                   f"give the same case {rid} (duplicate values?)")
             seen[rid] = point
             pairs.append((point, case))
+    if found and (unreachable is None or len(terrains) < 2):
+        raise first_blocked
+    if unreachable is not None:
+        unreachable.update(found)
     return pairs
 
 
@@ -434,12 +461,13 @@ def run_sweep(path: str | os.PathLike, executor: str = "process", jobs: int | No
     from .executors import check_executor
 
     s = read_sweep(path)
-    pairs = sweep_cases(s)
+    unreachable: dict[str, str] = {}
+    pairs = sweep_cases(s, unreachable)
     check_executor(executor, jobs, scheduler, dask_local)
     out = check_output(s.base)
     clean_stale_temp(out)
     run = execute_cases([c for _, c in pairs], out, executor, jobs, scheduler, dask_local, force=force,
-                        quiet=quiet, label=s.name)
+                        quiet=quiet, label=s.name, unreachable=unreachable)
     if out.is_dir():
         rebuild_metrics_csv(out)
         df = aggregate(out, list(s.grid), pairs)

@@ -114,7 +114,9 @@ def _run_key(run: Run) -> tuple[str, str, str, int]:
 
 
 def load_experiment_runs(exp_dir: str | os.PathLike) -> ExperimentRuns:
-    """Read every complete run folder of ``exp_dir`` (unreadable ones are listed, not fatal)."""
+    """Read every complete run folder of ``exp_dir`` (unreadable ones are listed, not fatal).
+    A case of status ``unreachable`` (no route, nothing ran: experiments.driver) has nothing
+    to draw and is left out."""
     exp_dir = Path(exp_dir)
     data = ExperimentRuns(exp_dir)
     ranked: dict[tuple, tuple] = {}
@@ -125,6 +127,8 @@ def load_experiment_runs(exp_dir: str | os.PathLike) -> ExperimentRuns:
             seed = int(run.config["run"]["seed"])
         except (ConfigError, KeyError, TypeError, ValueError):
             data.unreadable.append(rd)
+            continue
+        if run.metrics.get("status") == "unreachable":
             continue
         data.all_runs.append(run)
         try:

@@ -45,6 +45,7 @@ FIGURES_DIR = "figures"
 #: metrics.csv columns shown in the table, in this order (those present), with a header
 METRIC_COLUMNS = (
     ("terrain", "terrain"), ("vehicle", "vehicle"), ("planner", "planner"), ("start", "start"), ("seed", "seed"),
+    ("status", "status"),  # only an experiment with an unreachable case has it (experiments.driver, issue 38)
     ("success", "success"), ("arrival_time_s", "arrival (s)"), ("fallbacks", "fallbacks"),
     ("n_steps", "steps"), ("fallback_rate", "fallback rate"), ("max_input_ratio", "max |τ|/bound"),
     ("max_velocity_ratio", "max |ν|/bound"), ("min_clearance_m", "min clearance (m)"),
@@ -202,7 +203,7 @@ def _metrics_section(df: pd.DataFrame, verdicts: dict, anims: dict[str, str]) ->
         tds = [f"<td class='txt'>{_e(rid)}</td>"]
         for c, _h in cols:
             text, key = _fmt(r.get(c), c)
-            cls = "txt" if c in ("terrain", "vehicle", "planner") else ""
+            cls = "txt" if c in ("terrain", "vehicle", "planner", "status") else ""
             if c == "success":
                 cls = "ok" if text == "yes" else "bad"
             elif c.endswith("_ratio") and _num(r.get(c)) is not None and _num(r.get(c)) > 1 + 1e-9:

@@ -30,12 +30,13 @@ PLANNER_PREFERENCE = ("ndp", "dsp", "ipopt")
 def _routes_cached(key: str):
     from ..config import terrain_from_resolved, vehicle_from_resolved
     from ..vehicles import make_vehicle
-    from ..world.gridpath import plan_routes
+    from ..world.gridpath import try_routes
 
     cfg = json.loads(key)
     terrain = terrain_from_resolved(cfg)
     vehicle = make_vehicle(vehicle_from_resolved(cfg))
-    return tuple(plan_routes(terrain, vehicle, cfg["geometry"]))
+    # a start without a route (its cases unreachable, experiments.driver) keeps its NoRouteError
+    return tuple(try_routes(terrain, vehicle, cfg["geometry"]))
 
 
 def routes_for_config(config: dict) -> tuple:

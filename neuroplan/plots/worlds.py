@@ -40,6 +40,9 @@ the goal); it is judged on its last ``window_s`` seconds, in this order:
    beside a waypoint, circling, or in the terminal phase short of the success test);
 4. ``timed out`` -- still making progress when Tp ran out.
 
+A case of status ``unreachable`` in its metrics.json (its start had no route to the goal for
+the vehicle, so nothing ran; experiments.driver) is ``failed`` for the reason ``no route``,
+its detail the routing error, its difficulty empty.
 A case whose run folder holds ``traceback.txt`` (the case raised) is ``crashed``, its detail
 the exception's last line; a case that ``sweep.csv`` lists without a run folder is
 ``missing``. Nothing is re-planned: phi and the difficulty come from the routes that
@@ -79,14 +82,14 @@ SUMMARY_PNG = "summary.png"
 TRACEBACK_FILE = "traceback.txt"  # experiments.driver.TRACEBACK_FILE (plots may not import experiments)
 SWEEP_CSV = "sweep.csv"  # experiments.sweep.SWEEP_CSV
 #: failure reasons, in the order they are tested and drawn
-REASONS = ("solver failures", "unreachable corridor", "stalled", "timed out", "crashed", "missing")
+REASONS = ("solver failures", "unreachable corridor", "stalled", "timed out", "no route", "crashed", "missing")
 PLANNER_ORDER = ("ndp", "ipopt", "dsp")
 PLANNER_LABEL = PLANNER_LABELS  # the registry's
 PLANNER_COLOR = {"ndp": "tab:blue", "ipopt": "tab:green", "dsp": "tab:orange"}
 PLANNER_STYLE = {"ndp": "o-", "ipopt": "s--", "dsp": "^:"}
 VEHICLE_LABEL = {"uwv": "UWV", "asv": "ASV"}
 REASON_COLOR = {"solver failures": "tab:red", "unreachable corridor": "tab:purple", "stalled": "tab:brown",
-                "timed out": "tab:olive", "crashed": "black", "missing": "0.7"}
+                "timed out": "tab:olive", "no route": "tab:pink", "crashed": "black", "missing": "0.7"}
 RUN_COLUMNS = ("world", "family", "vehicle", "planner", "start", "seed", "run_id", "status", "reached_goal",
                "failure_reason", "failure_detail", "arrival_time_s", "arrival_ratio_ipopt", "fallback_rate",
                "fallbacks", "n_steps", "solve_time_median_s", "solve_time_p95_s", "final_position_error_m",
@@ -255,6 +258,13 @@ def collect(exp_dir: Path, settings: dict) -> tuple[pd.DataFrame, dict[tuple[str
                 continue
             cfg, m = run.config, run.metrics
             r = cfg["run"]
+            if m.get("status") == "unreachable":  # no route for this vehicle: a failure, nothing ran (issue 38)
+                row.update(world=str(r["terrain"]), vehicle=str(r["vehicle"]), planner=str(r["planner"]),
+                           start=int(r["start"]), seed=int(r["seed"]), status="failed", reached_goal=False,
+                           failure_reason="no route", failure_detail=str(m.get("reason", "")))
+                row["family"] = family_of(row["world"])
+                rows.append(row)
+                continue
             route, diff = _route_and_difficulty(cfg)
             verdict = classify_run(cfg, run.trajectory, run.steps, m, settings, route)
             row.update(world=str(r["terrain"]), vehicle=str(r["vehicle"]), planner=str(r["planner"]),

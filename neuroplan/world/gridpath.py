@@ -57,6 +57,12 @@ SNAP_CELLS = 2.5
 _MIN_WEIGHT = 1e-12  # csgraph needs strictly positive explicit edge weights
 
 
+class NoRouteError(ConfigError):
+    """No path through the free space from a start to the goal (SPEC §9): bad input for an
+    experiment of one terrain; in an experiment of several, the driver makes the start's
+    cases ``unreachable`` results instead (revision 3)."""
+
+
 # ----------------------------------------------------------------------------- grid
 @dataclass(frozen=True, eq=False)
 class NavigationGrid:
@@ -372,9 +378,9 @@ def _route_from_grid(terrain: Terrain, grid: NavigationGrid, inflated: list, sta
                                                f"(inflation e = {grid.e:.3f} m)")
     total = d + grid.dist[idx]
     if not np.isfinite(total).any():
-        raise ConfigError(terrain.source, "goal", f"no path from start {start_index} ({s[0]:g}, {s[1]:g}) to the goal "
-                                                  f"({grid.goal[0]:g}, {grid.goal[1]:g}) through the free space "
-                                                  f"(obstacles inflated by e = {grid.e:.3f} m)")
+        raise NoRouteError(terrain.source, "goal", f"no path from start {start_index} ({s[0]:g}, {s[1]:g}) to the goal "
+                                                   f"({grid.goal[0]:g}, {grid.goal[1]:g}) through the free space "
+                                                   f"(obstacles inflated by e = {grid.e:.3f} m)")
     k = int(np.argmin(total))
     cells_idx = grid.path_to_goal(int(idx[k]))
     centres = grid.centres(cells_idx)
@@ -428,3 +434,16 @@ def plan_routes(terrain: Terrain, vehicle, geom_cfg: dict) -> list[Route]:
     """:func:`plan_route` for every start of the terrain, building the grid once."""
     grid, inflated, c = prepare_grid(terrain, vehicle, geom_cfg)
     return [_route_from_grid(terrain, grid, inflated, i, c, geom_cfg) for i in range(len(terrain.starts))]
+
+
+def try_routes(terrain: Terrain, vehicle, geom_cfg: dict) -> list[Route | NoRouteError]:
+    """:func:`plan_routes`, except that a start with no path to the goal gives its
+    :class:`NoRouteError` in its place instead of raising (every other bad input raises)."""
+    grid, inflated, c = prepare_grid(terrain, vehicle, geom_cfg)
+    out: list[Route | NoRouteError] = []
+    for i in range(len(terrain.starts)):
+        try:
+            out.append(_route_from_grid(terrain, grid, inflated, i, c, geom_cfg))
+        except NoRouteError as exc:
+            out.append(exc)
+    return out
