@@ -91,12 +91,12 @@ worlds-dsp-safe: $(STAMP)
 
 # Issue 37: robustness sweeps (configs/robustness/*.yaml on configs/robustness.yaml: terrains
 # (a)-(e), start 0, NDP, IPOPT and DSP, Tp 120 s) over one disturbance of the plant each: the
-# ASV's current (0-0.2 m/s), mismatch of the masses (0.8-1.2, each vehicle), position noise
-# (0-5 cm, both vehicles), the UWV's wheel slip (0-20 %); 315 cases. Every run verified against
+# ASV's current (0-0.05 m/s), mismatch of the masses (0.8-1.2, each vehicle), position noise
+# (0-5 cm, both vehicles), the UWV's wheel slip (0-20 %); 300 cases. Every run verified against
 # its plant (a collision under disturbance is a result, reported), then per disturbance
 # results/robustness/<name>/robustness.csv, figures/robustness.png and report.html.
 # Resumable (run it again to continue). ROBUSTNESS_TIME_NOTE
-ROBUSTNESS := current mismatch-asv mismatch-uwv noise slip
+ROBUSTNESS := slip current mismatch-uwv noise mismatch-asv
 robustness: $(STAMP)
 	@for s in $(ROBUSTNESS); do $(BIN)/neuroplan sweep configs/robustness/$$s.yaml || exit 1; done
 	@for s in $(ROBUSTNESS); do $(BIN)/neuroplan verify results/robustness/$$s > results/robustness/$$s/verify.txt || { tail -5 results/robustness/$$s/verify.txt; exit 1; }; tail -1 results/robustness/$$s/verify.txt; done

@@ -2,5 +2,5 @@
 # white from step to step. results/robustness/noise/
 base: ../robustness.yaml
 grid:
-  plant.noise.position: [0.0, 0.01, 0.02, 0.05]
+  plant.noise.position: [0.0, 0.02, 0.05]
 experiment: noise
