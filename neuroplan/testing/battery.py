@@ -429,7 +429,7 @@ def check_planner_deterministic(resolved: dict, folder: str | Path, name: str | 
     ta, tb = (a.run_dir / "trajectory.csv").read_bytes(), (b.run_dir / "trajectory.csv").read_bytes()
     if ta != tb:
         la, lb = ta.decode().splitlines(), tb.decode().splitlines()
-        row = next((i for i, (x, y) in enumerate(zip(la, lb)) if x != y), min(len(la), len(lb)))
+        row = next((i for i, (x, y) in enumerate(zip(la, lb, strict=False)) if x != y), min(len(la), len(lb)))
         _fail(f"{_label('planner', name)} is not deterministic: two runs of case {run_id(resolved)} with the same "
               f"seed wrote different trajectory.csv (first difference at line {row + 1} of {len(la)} / {len(lb)})")
     return a

@@ -11,5 +11,5 @@ class TestTrustConstr(SolverBattery):
 
 class TestPursuit(PlannerBattery):
     planner = "pursuit"
-    vehicles = ("uwv",)
+    vehicles = ("uwv", "asv")
     Tp = 20.0
