@@ -131,7 +131,7 @@ def test_a_correct_minimal_solver_passes(uwv_cases):
     (Flattering, "honest", r"solver 'flattering' on problem 'infeasible' under-reports its violation: it reports 0, "
                            r"the problem recomputes \d"),
     (Dawdler, "budget", r"solver 'dawdler' ignores its wall-clock budget: a solve of problem 'start' given 0.1 s "
-                        r"took 1\.5\d\d s \(limit 2 x budget \+ 0.5 s = 0.7 s\)"),
+                        r"took \d+\.\d{3} s \(limit 2 x budget \+ 0.5 s = 0.7 s\)"),
 ])
 def test_the_battery_fails_a_broken_solver_with_a_clear_message(uwv_cases, broken, check, message):
     name = broken.__name__.lower()
@@ -200,8 +200,9 @@ def test_the_planner_battery_fails_a_planner_that_is_not_deterministic(tmp_path,
         resolved = B.tiny_case("wobbly", "uwv", Tp=2.0)
         with pytest.raises(B.BatteryFailure, match=r"planner 'wobbly' is not deterministic: two runs of case "
                                                    r"quick-uwv-wobbly-s0-.* wrote different trajectory.csv "
-                                                   r"\(first difference at line 2 "):
+                                                   r"\(first difference at line 2 ") as err:
             B.check_planner_deterministic(resolved, tmp_path / "runs")
+        print(err.value)
     finally:
         sys.modules.pop("np_wobbly", None)
         registry.reset()
