@@ -208,6 +208,19 @@ def test_the_planner_battery_fails_a_planner_that_is_not_deterministic(tmp_path,
         registry.reset()
 
 
+def test_the_planner_battery_fails_a_planner_that_executes_nan():
+    class Naive(Planner):  # steers by the measured heading: NaN in, NaN out
+        def plan(self, obs):
+            V = self.world.vehicle
+            tau = np.full((V.n_exec, V.m), 0.01 * np.cos(obs.z[2] + obs.z[0]))
+            return PlanStep(tau, StepRecord(obs.t, obs.phase, obs.waypoint, True, 0.0, 0.0, 0, 0, 0.0))
+
+    resolved = B.tiny_case("dsp", "uwv")
+    with pytest.raises(B.BatteryFailure, match="planner 'naive' returns non-finite inputs for a NaN measurement"):
+        B.check_planner_nan(resolved, "naive", Naive())
+    assert B.check_planner_nan(resolved) == "returned"  # dsp brakes
+
+
 def test_the_vehicle_battery_fails_a_vehicle_whose_inverse_dynamics_is_wrong():
     from neuroplan.config import load_vehicle
     from neuroplan.vehicles import UWV

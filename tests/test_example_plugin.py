@@ -128,3 +128,4 @@ def test_the_example_plugins_pass_the_battery(installed, tmp_path):
     B.check_planner_safe(run, "pursuit")
     B.check_planner_budget(run, "pursuit")
     assert B.check_planner_degenerate(B.wall_case(resolved), tmp_path / "wall") == "completed"
+    assert B.check_planner_nan(resolved) == "returned"  # it goes on from its own prediction

@@ -21,6 +21,7 @@ from .battery import (
     check_planner_budget,
     check_planner_degenerate,
     check_planner_deterministic,
+    check_planner_nan,
     check_planner_safe,
     check_solver_budget,
     check_solver_degenerate,

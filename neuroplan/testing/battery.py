@@ -32,7 +32,8 @@ loop through neuroplan's runner and plant on a tiny case (:func:`planner_run`):
 * :func:`check_planner_budget`: every step's ``plan`` returns within the multiple of the
   step's budget (its solver's ``budget_s``, else Tc);
 * :func:`check_planner_degenerate`: from a start at rest facing a wall the case completes,
-  verified, or crashes cleanly (an ordinary exception, ``traceback.txt`` in its folder).
+  verified, or crashes cleanly (an ordinary exception, ``traceback.txt`` in its folder);
+* :func:`check_planner_nan`: a NaN measurement gives finite inputs, or an ordinary exception.
 
 Vehicles (a :class:`~neuroplan.api.Vehicle` instance):
 
@@ -474,6 +475,39 @@ def check_planner_degenerate(resolved: dict, folder: str | Path, name: str | Non
         _fail(f"{_label('planner', name)} stops the whole run on a degenerate case: {type(exc).__name__}")
     check_planner_safe(PlannerRun(Path(folder) / run_id(resolved), {}, [], 0.0), name)
     return "completed"
+
+
+def check_planner_nan(resolved: dict, name: str | None = None, planner: Planner | None = None) -> str:
+    """NaN from the model: a measurement whose x is NaN, at the start. The planner (``planner``,
+    else the case's, reset with the case's world) returns finite inputs of the right shape
+    (what the plant would execute), or raises an ordinary exception (the case then crashes
+    cleanly, its traceback saved). Returns "returned" or "raised"."""
+    from ..sim import Observation, World
+    name = name or resolved["run"]["planner"]
+    V = make_vehicle(vehicle_from_resolved(resolved))
+    terrain = terrain_from_resolved(resolved)
+    route = plan_route(terrain, V, resolved["geometry"], int(resolved["run"]["start"]))
+    p = planner if planner is not None else make_planner(resolved)
+    p.reset(World(resolved, terrain, V, route, np.random.default_rng(case_seed(resolved))))
+    z = V.rest_state(*route.start)
+    z[0] = np.nan
+    try:
+        with np.errstate(all="ignore"):
+            p.observe(0.0, z)
+            p.switch_ready(0, z)
+            p.terminal_ready(0, z)
+            step = p.plan(Observation(0.0, z, 0, "navigation"))
+    except Exception:
+        return "raised"
+    except BaseException as exc:  # SystemExit, KeyboardInterrupt: would stop every case
+        _fail(f"{_label('planner', name)} stops the whole run on a NaN measurement: {type(exc).__name__}")
+    tau = np.asarray(step.tau, float)
+    if tau.ndim != 2 or tau.shape[0] < V.n_exec or tau.shape[1] != V.m:
+        _fail(f"{_label('planner', name)} returns inputs of shape {tau.shape} for a NaN measurement")
+    if not np.all(np.isfinite(tau[:V.n_exec])):
+        _fail(f"{_label('planner', name)} returns non-finite inputs for a NaN measurement (the plant would "
+              f"execute them): return finite ones (e.g. from its own prediction) or raise")
+    return "returned"
 
 
 def planner_uses_solver(name: str) -> bool:

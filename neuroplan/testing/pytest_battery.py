@@ -133,6 +133,11 @@ class PlannerBattery:
             B.check_planner_degenerate(B.wall_case(resolved), tmp_path / v, self.planner)
 
 
+    def test_survives_a_nan_measurement(self, planner_runs):
+        for _, resolved, _, _ in planner_runs:
+            B.check_planner_nan(resolved, self.planner)
+
+
 class VehicleBattery:
     """The battery of a vehicle model (``vehicle``: a name under configs/vehicles or a YAML
     path whose ``model`` is the plugin's registered name)."""

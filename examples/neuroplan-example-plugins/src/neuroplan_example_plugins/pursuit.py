@@ -15,6 +15,9 @@ Every Tc the runner gives the measured state; per sub-step h of the executed par
    dynamics (reach the command within one sub-step), clipped to the input bounds;
 4. predicts the next sub-step with the vehicle's RK4 and goes on from there.
 
+A measurement that is not finite (NaN from a sensor or the model) is replaced by its own
+prediction of the state (the step is recorded not accepted, reason "measurement not finite").
+
 It keeps the velocity and input bounds; it does not look at obstacles (it trusts the route's
 corridors, which keep the footprint's clearance). It is deterministic and draws no random numbers.
 """
@@ -68,6 +71,7 @@ class PurePursuit(Planner):
         # a velocity whose lower bound is 0 (the ASV's surge) is held a hair above it, so that
         # rounding never crosses the bound
         self.floor = np.where(V.nu_min[idx] == 0.0, 1e-3 * V.nu_scale[idx], -np.inf)
+        self.z_pred = V.rest_state(*route.start)  # the state its last inputs lead to, by the model (the runner starts at rest)
 
     # ------------------------------------------------------------------ geometry
     def carrot(self, p: np.ndarray, seg: int) -> np.ndarray:
@@ -120,6 +124,9 @@ class PurePursuit(Planner):
         terminal = obs.phase == PHASE_TERMINAL
         seg = min(int(obs.waypoint), len(self.poly) - 2)
         z = np.asarray(obs.z, float).copy()
+        measured = bool(np.all(np.isfinite(z)))
+        if not measured:  # NaN from the sensor or the model: go on from its own prediction
+            z = self.z_pred.copy()
         taus = np.zeros((V.n_exec, V.m))
         for k in range(V.n_exec):
             target = z[3:].copy()
@@ -127,6 +134,8 @@ class PurePursuit(Planner):
             tau = V.inverse_dynamics(z[3:], (target - z[3:]) / h)
             taus[k] = np.clip(tau, -V.tau_max, V.tau_max)
             z = V.rk4_step(z, taus[k])
-        rec = StepRecord(round(obs.t, 9), obs.phase, seg + 1 if not terminal else len(self.poly) - 1, True,
-                         float("nan"), time.perf_counter() - t0, 1, V.n_exec, 0.0)
+        self.z_pred = z
+        rec = StepRecord(round(obs.t, 9), obs.phase, seg + 1 if not terminal else len(self.poly) - 1, measured,
+                         float("nan"), time.perf_counter() - t0, 1, V.n_exec, 0.0, False,
+                         "" if measured else "measurement not finite")
         return PlanStep(taus, rec)
