@@ -63,7 +63,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .problems import HorizonProblem, ProblemData
+from .problems import HorizonProblem
 from .sim import Observation, Planner, PlanStep, StepRecord, World
 from .sim.records import PHASE_NAVIGATION, PHASE_TERMINAL
 from .solvers.base import SolveResult
@@ -154,7 +154,7 @@ __all__ = [
     # planners
     "Planner", "PlanStep", "Observation", "World", "StepRecord", "PHASE_NAVIGATION", "PHASE_TERMINAL",
     # solvers
-    "HorizonSolver", "ProblemView", "SolveResult", "HorizonProblem", "ProblemData",
+    "HorizonSolver", "ProblemView", "SolveResult", "HorizonProblem",
     # vehicles
     "Vehicle", "MotionMode", "wrap_angle",
 ]

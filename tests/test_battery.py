@@ -245,7 +245,7 @@ def test_the_api_exports_what_a_plugin_needs_and_nothing_else():
     import neuroplan.api as api
     assert set(api.__all__) == {"Planner", "PlanStep", "Observation", "World", "StepRecord", "PHASE_NAVIGATION",
                                 "PHASE_TERMINAL", "HorizonSolver", "ProblemView", "SolveResult", "HorizonProblem",
-                                "ProblemData", "Vehicle", "MotionMode", "wrap_angle"}
+                                "Vehicle", "MotionMode", "wrap_angle"}
     assert Planner is api.Planner and PlanStep is api.PlanStep and StepRecord is api.StepRecord
     # the built-ins satisfy the protocols
     cases = B.horizon_cases(B.tiny_case("ndp", "uwv"))
