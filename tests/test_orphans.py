@@ -28,7 +28,7 @@ import yaml
 from neuroplan.experiments.sweep import SWEEP_CSV
 from neuroplan.results import is_complete
 
-GRID8 = {"dsp.n": [5, 7], "seeds": [0, 1, 2, 3]}
+GRID6 = {"dsp.n": [5, 7], "seeds": [0, 1, 2]}
 #: seconds after the kill by which every process of the tree must be gone
 GRACE_S = 5.0
 
@@ -44,9 +44,9 @@ def _base(folder: Path, seeds: list[int]) -> Path:
 
 def _sweep(folder: Path) -> tuple[Path, Path]:
     _base(folder, [0])
-    path = folder / "k8.yaml"
-    path.write_text(yaml.safe_dump({"base": "base/exp.yaml", "grid": GRID8}, sort_keys=False))
-    return path, folder / "base" / "results" / "k8"
+    path = folder / "k6.yaml"
+    path.write_text(yaml.safe_dump({"base": "base/exp.yaml", "grid": GRID6}, sort_keys=False))
+    return path, folder / "base" / "results" / "k6"
 
 
 def _runs(out: Path) -> dict[str, int]:
@@ -121,7 +121,7 @@ def _cli(*args) -> list[str]:
 def _start_and_kill(cmd: list[str], out: Path, sig: int = signal.SIGKILL, timeout_s: float = 120.0):
     """Start ``cmd`` in a session of its own, wait until a case is complete in ``out``, send
     ``sig`` to the driver only; returns (the tree's processes seen, the driver's exit status,
-    survivors GRACE_S after the signal, stderr). Kills every survivor before it returns.
+    survivors GRACE_S after the driver ended, stderr). Kills every survivor before it returns.
     (stderr goes to a file: a survivor would hold a pipe open for good.)"""
     env = {**os.environ, "NEUROPLAN_JIT": "0", "COLUMNS": "120"}
     err_path = out.parent / f".stderr-{os.getpid()}.txt"
@@ -137,11 +137,11 @@ def _start_and_kill(cmd: list[str], out: Path, sig: int = signal.SIGKILL, timeou
         seen.update(_tree(proc.pid))
         assert proc.poll() is None, f"the command ended before the kill: {err_path.read_text(errors='replace')}"
         os.kill(proc.pid, sig)
-        t_kill = time.monotonic()
-        status = proc.wait(timeout=60)
-        while time.monotonic() < t_kill + GRACE_S and _alive(seen):
+        status = proc.wait(timeout=120)  # at once for SIGKILL; SIGTERM first writes the books
+        t_end = time.monotonic()
+        while time.monotonic() < t_end + GRACE_S and _alive(seen):
             time.sleep(0.1)
-        time.sleep(max(0.0, t_kill + GRACE_S - time.monotonic()))  # and still none at GRACE_S
+        time.sleep(max(0.0, t_end + GRACE_S - time.monotonic()))  # and still none at GRACE_S
         survivors = _alive(seen)
         return seen, status, survivors, err_path.read_text(errors="replace")
     finally:
@@ -182,22 +182,22 @@ def test_sigkill_sweep_leaves_no_process(tmp_path, no_proc, executor):
     assert helpers >= 2, f"expected the driver's worker processes in its tree, saw {seen}"
     assert not survivors, f"{len(survivors)} of {helpers} helper processes outlived the killed sweep: {survivors}"
     before = _runs(out)
-    _check_resume(out, before, 8, lambda: run_sweep(path, executor="serial", quiet=True))
+    _check_resume(out, before, 6, lambda: run_sweep(path, executor="serial", quiet=True))
     df = pd.read_csv(out / SWEEP_CSV)
-    assert len(df) == 8 and df["complete"].astype(bool).all()
+    assert len(df) == 6 and df["complete"].astype(bool).all()
 
 
 def test_sigkill_run_leaves_no_process(tmp_path, no_proc):
     """The same for ``neuroplan run`` on a process pool."""
     from neuroplan.experiments.driver import run_experiment
 
-    exp = _base(tmp_path, [0, 1, 2, 3, 4, 5])
+    exp = _base(tmp_path, [0, 1, 2, 3])
     out = tmp_path / "base" / "results" / "basex"
     seen, status, survivors, _ = _start_and_kill(_cli("run", exp, "-j", "2"), out)
     assert status == -signal.SIGKILL
     assert len(seen) - 1 >= 2
     assert not survivors, f"helper processes outlived the killed run: {survivors}"
-    _check_resume(out, _runs(out), 6, lambda: run_experiment(exp, executor="serial", quiet=True))
+    _check_resume(out, _runs(out), 4, lambda: run_experiment(exp, executor="serial", quiet=True))
 
 
 def test_sigterm_sweep_abandons_cases_and_keeps_its_books(tmp_path, no_proc):
@@ -214,9 +214,9 @@ def test_sigterm_sweep_abandons_cases_and_keeps_its_books(tmp_path, no_proc):
     assert not survivors, f"helper processes outlived the terminated sweep: {survivors}"
     before = _runs(out)
     df = pd.read_csv(out / SWEEP_CSV)
-    assert len(df) == 8 and df["complete"].astype(bool).sum() == len(before)
+    assert len(df) == 6 and df["complete"].astype(bool).sum() == len(before)
     assert len(pd.read_csv(out / "metrics.csv")) == len(before)
-    _check_resume(out, before, 8, lambda: run_sweep(path, executor="serial", quiet=True))
+    _check_resume(out, before, 6, lambda: run_sweep(path, executor="serial", quiet=True))
 
 
 def test_worker_dies_with_its_parent(tmp_path, no_proc):

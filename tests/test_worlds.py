@@ -444,8 +444,8 @@ def test_sweep_plans_routes_once_whatever_the_planner_and_seed(tmp_path, monkeyp
     from neuroplan.experiments.sweep import read_sweep, sweep_cases
 
     calls = []
-    real = gridpath.plan_routes
-    monkeypatch.setattr(gridpath, "plan_routes", lambda *a, **k: calls.append(a[0].name) or real(*a, **k))
+    real = gridpath.try_routes  # what the driver plans routes with (issue 38: a start may have none)
+    monkeypatch.setattr(gridpath, "try_routes", lambda *a, **k: calls.append(a[0].name) or real(*a, **k))
     (tmp_path / "exp.yaml").write_text(yaml.safe_dump({"terrains": ["quick"], "vehicles": ["uwv", "asv"],
                                                        "planners": ["dsp"], "output": "results"}))
     (tmp_path / "s.yaml").write_text(yaml.safe_dump({"base": "exp.yaml", "grid": {"planners": ["dsp", "ipopt", "ndp"],
