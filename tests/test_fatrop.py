@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -167,3 +168,25 @@ def test_a_bad_fatrop_setting_is_bad_input(tmp_path, key, value, why):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and why in lines[0], proc.stderr
     assert not (tmp_path / "results").exists()
+
+
+def test_a_budget_that_pays_for_few_iterations_caps_them(recorded):
+    """FATROP cannot be interrupted: the budget caps its iterations by the estimated cost of one
+    (FatropNLP.iteration_time); with a budget of two iterations' cost the solve stops after at
+    most 2 (FATROP's iteration count includes its iteration 0: 3), where the uncapped solve takes
+    more, and returns within 2 x budget + 0.5 s."""
+    resolved, calls = recorded
+    P, pvec, warm = calls[0]
+    s = FatropSolver(P, resolved)
+    _, _, _, full_iters, _ = s.nlp.run(warm[-1] if len(warm) > 1 else warm[0], pvec)
+    assert full_iters > 3
+    budget = 2.5 * s.nlp.iteration_time()
+    s.nlp.solver_for(budget)  # built outside the timed solve, as FatropSolver does for fatrop.budget_s
+    t0 = time.perf_counter()
+    r = s.solve(pvec, warm, np.random.default_rng(0), budget)
+    took = time.perf_counter() - t0
+    assert 1 <= r.iterations <= 3 and r.evaluations == 1
+    assert took <= 2 * budget + 0.5
+    assert s.nlp.solver_for(None) is s.nlp.solver and s.nlp.solver_for(1e9) is s.nlp.solver
+    # the configured budget: the default pays for max_iter (the cap never binds)
+    assert FatropSolver(P, resolved).nlp.solver_for(float(resolved["fatrop"]["budget_s"])) is s.nlp.solver

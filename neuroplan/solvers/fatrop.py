@@ -24,10 +24,19 @@ multipliers as the single-shooting ones. The bench's ``fatrop_warm`` and ``fatro
   ``cno.feas_tol`` as every solver; the best feasible one (least scaled objective) wins, else
   the least violated one (:func:`~neuroplan.solvers.ipopt.best_candidate`, IPOPT's rule).
 
-FATROP has no wall-clock limit of its own: ``fatrop.max_iter`` bounds a solve, and
-``timed_out`` says when a solve ended past ``budget_s``. FATROP is deterministic, so a solve
-depends only on its inputs and the generator state. ``record`` is accepted for the interface;
-there are no neuronal transients (``trace`` stays None).
+The budget: FATROP has no wall-clock limit of its own (no ``max_wall_time``, and CasADi's
+FATROP interface does not call an ``iteration_callback``), so a solve is limited by its number
+of iterations. ``fatrop.max_iter`` bounds every solve; when a solve's ``budget_s`` cannot pay for
+that many iterations, by an estimate of one iteration's cost (:data:`ITERATION_COST` times one
+evaluation of the Hessian of the Lagrangian and the constraints' Jacobian, timed when the
+solver is built), the solve runs a FATROP solver whose ``max_iter`` is the largest power of two
+the budget pays for (the one of ``fatrop.budget_s`` built with the solver, any other on first
+use; the same functions and library). With the defaults
+(20 s, 300 iterations) the cap needs the estimate above 67 ms per iteration (measured on terrain
+quick: 1.4-2.2 ms compiled, 7-54 ms interpreted), and a cap of 256 or more changes only a
+solve that needs more iterations (they take 10-40). A solve that ends past ``budget_s`` reports ``timed_out``. FATROP is deterministic,
+so a solve depends only on its inputs, the generator state and (where the budget binds) the cap.
+``record`` is accepted for the interface; there are no neuronal transients (``trace`` stays None).
 """
 
 from __future__ import annotations
@@ -55,22 +64,65 @@ def stagewise(P: HorizonProblem) -> StagewiseProblem:
     return sw
 
 
+#: one FATROP iteration's cost in evaluations of (Hessian of the Lagrangian + Jacobian of the
+#: constraints), for the budget's iteration cap: measured on terrain quick (interpreted) ~2.6 ms per
+#: iteration against ~1 ms per evaluation pair; 4 leaves room for line-search trials and FATROP's
+#: own linear algebra
+ITERATION_COST = 4.0
+
+
 class FatropNLP:
     """FATROP on the stage-wise form of one HorizonProblem (see the module docstring)."""
 
     def __init__(self, P: HorizonProblem, tol: float, max_iter: int, margin: float):
         self.sw = stagewise(P)
-        opts = {**FATROP_OPTS, "fatrop.tol": float(tol), "fatrop.max_iter": int(max_iter)}
-        self.solver = self.sw.nlpsol("fatrop", "fatrop", opts)
+        self.tol, self.max_iter = float(tol), int(max_iter)
+        self.solver = self._build(self.max_iter)
         self.margin = float(margin)
+        self._capped: dict[int, object] = {}
+        self._t_iter: float | None = None
 
-    def run(self, x0: np.ndarray, pvec: np.ndarray):
-        """One FATROP solve from the inputs x0 (and their rolled-out states):
+    def _build(self, max_iter: int):
+        opts = {**FATROP_OPTS, "fatrop.tol": self.tol, "fatrop.max_iter": int(max_iter)}
+        return self.sw.nlpsol("fatrop", "fatrop", opts)
+
+    def iteration_time(self) -> float:
+        """An estimate of one FATROP iteration's wall time (timed once, see ITERATION_COST)."""
+        if self._t_iter is None:
+            fns = [self.solver.get_function(k) for k in ("nlp_hess_l", "nlp_jac_g")]
+            args = [[np.zeros(fn.sparsity_in(i).shape) for i in range(fn.n_in())] for fn in fns]
+            best = np.inf
+            with np.errstate(all="ignore"):
+                for _ in range(3):
+                    t0 = time.perf_counter()
+                    for fn, a in zip(fns, args, strict=True):
+                        fn.call(a)
+                    best = min(best, time.perf_counter() - t0)
+            self._t_iter = ITERATION_COST * best
+        return self._t_iter
+
+    def solver_for(self, budget_s: float | None):
+        """The FATROP solver of a solve given ``budget_s``: the one of ``max_iter``, else (the
+        budget pays for fewer iterations) the one of the largest power of two it pays for."""
+        if budget_s is None or not np.isfinite(budget_s):
+            return self.solver
+        afford = int(max(budget_s, 0.0) / max(self.iteration_time(), 1e-9))
+        if afford >= self.max_iter:
+            return self.solver
+        cap = 1 << max(0, afford.bit_length() - 1) if afford >= 1 else 1
+        if cap not in self._capped:
+            self._capped[cap] = self._build(cap)
+        return self._capped[cap]
+
+    def run(self, x0: np.ndarray, pvec: np.ndarray, budget_s: float | None = None):
+        """One FATROP solve from the inputs x0 (and their rolled-out states), its iterations
+        capped by ``budget_s`` (:meth:`solver_for`; None: ``max_iter``):
         (x in Omega, lam of g <= 0, mu of h = 0, iterations, return status)."""
         sw = self.sw
         pvec = np.asarray(pvec, float)
-        sol = self.solver(x0=sw.lift(x0, pvec), p=pvec, **sw.bounds(pvec, self.margin))
-        st = self.solver.stats()
+        solver = self.solver if budget_s is None else self.solver_for(budget_s)
+        sol = solver(x0=sw.lift(x0, pvec), p=pvec, **sw.bounds(pvec, self.margin))
+        st = solver.stats()
         w = np.asarray(sol["x"].full(), float).ravel()
         lam, mu = sw.ss_multipliers(np.asarray(sol["lam_g"].full(), float).ravel())
         return sw.inputs(w), lam, mu, int(st.get("iter_count", 0) or 0), str(st.get("return_status", ""))
@@ -87,6 +139,7 @@ class FatropSolver:
         self.budget_s = float(cfg["budget_s"])  # Procedure 1's wall-clock budget per solve
         self.feas_tol = float(resolved["cno"]["feas_tol"])
         self.nlp = FatropNLP(problem, float(cfg["tol"]), int(cfg["max_iter"]), float(resolved["neuro"]["margin"]))
+        self.nlp.solver_for(self.budget_s)  # a capped solver for this budget, if any, built now, not inside a solve
         self.last_multipliers = None
 
     def solve(self, pvec: np.ndarray, warm, rng: np.random.Generator, budget_s: float | None = None,
@@ -104,7 +157,8 @@ class FatropSolver:
             if k > 0 and budget_s is not None and time.perf_counter() - t0 > budget_s:
                 timed_out = True
                 break
-            x, lam, mu, it, status = self.nlp.run(x0, pvec)
+            left = None if budget_s is None else budget_s - (time.perf_counter() - t0)
+            x, lam, mu, it, status = self.nlp.run(x0, pvec, left)
             iters += it
             evals += 1
             statuses.append(status)
