@@ -216,7 +216,7 @@ def test_a_broken_plugin_an_experiment_does_not_use_leaves_it_alone(installed, t
 def test_an_unknown_planner_names_the_registered_ones(tmp_path):
     with pytest.raises(ConfigError) as err:
         load_experiment(_experiment(tmp_path, ["ndp", "rrt"]))
-    assert str(err.value).endswith("planners[1]: unknown planner 'rrt' (known: dsp, ipopt, ndp, cno, fatrop)")
+    assert str(err.value).endswith("planners[1]: unknown planner 'rrt' (known: dsp, fatrop, ipopt, ndp, cno)")
 
 
 # ------------------------------------------------------------------------------ settings and identity

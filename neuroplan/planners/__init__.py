@@ -1,4 +1,4 @@
-"""Planners: Procedure 1 with a horizon-problem solver (``ndp``, ``ipopt``) and the
+"""Planners: Procedure 1 with a horizon-problem solver (``ndp``, ``ipopt``, ``fatrop``) and the
 discrete sampling baseline (``dsp``), looked up by name in the plugin registry
 (:mod:`neuroplan.config.registry`, entry-point group ``neuroplan.planners``: the built-ins
 below are registered in neuroplan's pyproject.toml like any plugin). :func:`run_planner`
@@ -50,9 +50,10 @@ class DSPFactory:
         return "DSP"
 
 
-#: the built-in planners (entry points neuroplan.planners: ndp, ipopt, dsp)
+#: the built-in planners (entry points neuroplan.planners: ndp, ipopt, fatrop, dsp)
 NDP = ProcedurePlanner1("cno")
 IPOPT = ProcedurePlanner1("ipopt")
+FATROP = ProcedurePlanner1("fatrop")  # SPEC §4.5 revision 3: the structured local MPC
 DSP = DSPFactory()
 
 
@@ -73,4 +74,4 @@ def run_planner(resolved: dict, rng: np.random.Generator, progress=None) -> RunO
 
 
 __all__ = ["RunOutput", "StepRecord", "run_planner", "make_planner", "ProcedurePlanner1", "DSPFactory",
-           "NDP", "IPOPT", "DSP"]
+           "NDP", "IPOPT", "FATROP", "DSP"]
