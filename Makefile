@@ -95,7 +95,9 @@ worlds-dsp-safe: $(STAMP)
 # (0-5 cm, both vehicles), the UWV's wheel slip (0-20 %); 300 cases. Every run verified against
 # its plant (a collision under disturbance is a result, reported), then per disturbance
 # results/robustness/<name>/robustness.csv, figures/robustness.png and report.html.
-# Resumable (run it again to continue). ROBUSTNESS_TIME_NOTE
+# Resumable (run it again to continue). Measured on this 2-core machine shared with other jobs
+# (2026-12-21): slip 8 min, the current about 50 min (a run that stalls lasts its whole Tp,
+# about 200 s of wall time), mismatch-uwv 12 min; hours in all.
 ROBUSTNESS := slip current mismatch-uwv noise mismatch-asv
 robustness: $(STAMP)
 	@for s in $(ROBUSTNESS); do $(BIN)/neuroplan sweep configs/robustness/$$s.yaml || exit 1; done
