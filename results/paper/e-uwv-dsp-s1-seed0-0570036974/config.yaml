@@ -66,5 +66,6 @@ procedure: {kappa: 0.1, kappa_terminal: 0.01, terminal_reach: 0.01, align_within
   record_solves: 3}
 dsp: {n: 9, accel_factor: 1.0, rotate_within: 0.03, safe_stop: false}
 ipopt: {multistart: 0, max_iter: 300, tol: 1.0e-08, budget_s: 20.0}
+fatrop: {multistart: 0, max_iter: 300, tol: 1.0e-08, budget_s: 20.0}
 versions: {python: 3.11.7, numpy: 2.4.6, scipy: 1.17.1, casadi: 3.8.2, shapely: 2.2.0,
-  pandas: 3.1.2, neuroplan: 0.1.0, git_commit: a7791bc5cc2288f2108a10693b78b84102b3ace4}
+  pandas: 3.1.2, neuroplan: 0.1.0, git_commit: 9b1979397c094a61d7aa9c682f76112a55ec477c}
