@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test lint reproduce reproduce-ci terrains bench bench-quick worlds worlds-sweep worlds-dsp-safe robustness clean
+.PHONY: setup test test-all lint reproduce reproduce-ci terrains bench bench-quick worlds worlds-sweep worlds-dsp-safe robustness clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -18,6 +18,11 @@ setup: $(STAMP)
 # The suite in one process per core (pytest-xdist), each test file whole in one worker (its
 # module fixtures built once): 7.2 min against 12.0 min serially on this 2-core machine, slowed.
 test: $(STAMP)
+	$(BIN)/python -m pytest -n auto --dist loadfile -m "not slow"
+
+# Everything, the slow modules too (the conformance battery on every built-in, the example plugin
+# installed and run, SIGKILL of sweeps, fatrop runs): about 14 min on this 2-core machine.
+test-all: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 lint: $(STAMP)

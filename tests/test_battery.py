@@ -28,6 +28,9 @@ from neuroplan.config import registry
 from neuroplan.testing import battery as B
 from neuroplan.testing.pytest_battery import PlannerBattery, SolverBattery, VehicleBattery
 
+#: heavy (minutes on 2 cores): run by `make test-all`, left out of `make test`, which stays under 10 min
+pytestmark = pytest.mark.slow
+
 
 # ============================================================================ the built-ins pass
 class TestCNO(SolverBattery):

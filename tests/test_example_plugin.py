@@ -25,6 +25,9 @@ import yaml
 from neuroplan.config import registry
 from neuroplan.testing import battery as B
 
+#: heavy (minutes on 2 cores): run by `make test-all`, left out of `make test`, which stays under 10 min
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "neuroplan-example-plugins"
 DIST = "neuroplan-example-plugins"

@@ -27,6 +27,9 @@ from neuroplan.planners.procedure import run_procedure
 from neuroplan.solvers.fatrop import FatropSolver
 from neuroplan.solvers.neurodynamics import kkt_residual
 
+#: heavy (minutes on 2 cores): run by `make test-all`, left out of `make test`, which stays under 10 min
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -28,6 +28,9 @@ import yaml
 from neuroplan.experiments.sweep import SWEEP_CSV
 from neuroplan.results import is_complete
 
+#: heavy (minutes on 2 cores): run by `make test-all`, left out of `make test`, which stays under 10 min
+pytestmark = pytest.mark.slow
+
 GRID6 = {"dsp.n": [5, 7], "seeds": [0, 1, 2]}
 #: seconds after the kill by which every process of the tree must be gone
 GRACE_S = 5.0

@@ -248,7 +248,7 @@ def test_committed_worlds_and_sweep_config(cfg):
     assert exp["terrains"] == [f"../terrains/worlds/{f}" for f in df["file"]]
     assert exp["vehicles"] == ["uwv", "asv"] and set(exp["planners"]) == {"ndp", "ipopt", "dsp"}
     s = read_sweep(ROOT / "configs" / "worlds-sweep.yaml")
-    assert s.name == "worlds-sweep" and [p["planners"] for p in s.points] == ["ndp", "ipopt", "dsp"]
+    assert s.name == "worlds-sweep" and [p["planners"] for p in s.points] == ["ndp", "ipopt", "fatrop", "dsp"]
     assert len(s.base.terrains) == 100 and [v.name for v in s.base.vehicles] == ["uwv", "asv"]
     assert s.base.output.resolve() == (ROOT / "results").resolve()
 
