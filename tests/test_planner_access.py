@@ -25,6 +25,9 @@ from neuroplan.config import Experiment, case_seed, load_terrain, load_vehicle, 
 from neuroplan.config.identity import case_identity
 from neuroplan.planners import run_planner
 
+#: heavy (minutes on 2 cores): run by `make test-all`, left out of `make test`, which stays under 10 min
+pytestmark = pytest.mark.slow
+
 #: keys of ``run`` that are in the identity under another name
 RUN_KEYS = {"run.planner": "planner", "run.start": "start", "run.seed": "seed"}
 #: names, which label outputs and decide nothing (the identity leaves them out on purpose: the

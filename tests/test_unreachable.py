@@ -26,6 +26,9 @@ from neuroplan.config import ConfigError, load_experiment
 from neuroplan.experiments.driver import UNREACHABLE, expand_cases, run_experiment
 from neuroplan.results import is_complete, read_run
 
+#: heavy (minutes on 2 cores): run by `make test-all`, left out of `make test`, which stays under 10 min
+pytestmark = pytest.mark.slow
+
 WALL = {"name": "wall", "box": [0, 4, 0, 3], "inflation": 0.2,
         "obstacles": [{"rect": [1.9, 2.1, 0.0, 1.2]}, {"rect": [1.9, 2.1, 1.95, 3.0]}],
         "starts": [[0.7, 1.5, 0.0]], "goal": [3.3, 1.5, 0.0], "free_space": []}
