@@ -55,9 +55,6 @@ from neuroplan.sim import Planner, PlanStep
 from neuroplan.sim.records import StepRecord
 from neuroplan.solvers.base import SolveResult
 
-#: heavy (minutes on 2 cores): run by `make test-all`, left out of `make test`, which stays under 10 min
-pytestmark = pytest.mark.slow
-
 
 class WarmSolver:
     settings = {"warmsolver": {"shrink": 1.0, "tries": 1, "note": "x"}}
