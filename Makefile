@@ -1,16 +1,16 @@
 # Every target sets itself up on a fresh machine: it creates .venv if missing and installs
-# the package with its dev and dask extras, then acts.
+# the package with its dev, dask and docs extras, then acts.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-all lint reproduce reproduce-ci terrains bench bench-quick worlds worlds-sweep worlds-dsp-safe robustness clean
+.PHONY: setup test test-all test-slow docs lint reproduce reproduce-ci terrains bench bench-quick worlds worlds-sweep worlds-dsp-safe robustness clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev,dask]'
+	$(BIN)/python -m pip install -q -e '.[dev,dask,docs]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -24,6 +24,15 @@ test: $(STAMP)
 # installed and run, SIGKILL of sweeps, fatrop runs): about 14 min on this 2-core machine.
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile
+
+# The slow modules alone (CI runs them after make test).
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -n auto --dist loadfile -m slow
+
+# The documentation site (docs/, mkdocs.yml) built into site/ (ignored); --strict fails on a
+# broken link, a missing page or a docstring mkdocstrings cannot read.
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check neuroplan tests
