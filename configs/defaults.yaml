@@ -103,6 +103,9 @@ dsp:
   rotate_within: 0.03          # m; in the terminal phase within this of p_d only turns in place are sampled
   safe_stop: false             # keep only commands after which braking is collision-free (DWA's admissible velocities; README)
 ipopt:
+  # the NLP IPOPT solves: stagewise (the multiple-shooting form FATROP solves, states as variables,
+  # a few MB of generated C) | single (the single-shooting form NDP solves, tens of MB of C per problem)
+  form: stagewise
   multistart: 0                # S extra random starts
   max_iter: 300
   tol: 1.0e-8

@@ -140,6 +140,7 @@ class DspSettings:
 class IpoptSettings:
     """SPEC §4.5: the IPOPT reference solver."""
 
+    form: str
     multistart: int
     max_iter: int
     tol: float
@@ -241,7 +242,8 @@ _CHOICES = {"neuro.metric": ("newton", "gauss_newton", "identity"),
             "neuro.projection": ("auto", "dense", "stages"),
             "cno.polish_metric": ("newton", "gauss_newton", "identity"),
             "problem.between_bounds": ("none", "unactuated", "all"),
-            "problem.derivatives": ("stages", "single")}
+            "problem.derivatives": ("stages", "single"),
+            "ipopt.form": ("stagewise", "single")}
 #: (min, max) of geometry overrides: beyond these the grid size or the smoothing margin
 #: ln(12)/beta overflows (the box is at most 2 MAX_COORD wide)
 _RANGES = {
