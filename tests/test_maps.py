@@ -123,10 +123,12 @@ def test_bad_map_yaml(tmp_path, edit, key):
 
 # ----------------------------------------------------------------------------- polygons
 def _check_outward(m: maps.OccupancyMap, polys, dropped=None):
-    """Every blocked cell covered; every polygon within half a cell of the cells; simple."""
+    """Every polygon simple (valid, no holes, positive area, counter-clockwise) and every
+    blocked cell covered; returns (union of the polygons, union of the cells) for the callers'
+    checks of how far outward the polygons reach."""
     covered = shapely.union_all([shapely.Polygon(p) for p in polys])
     cells = cells_geometry(m, m.blocked if dropped is None else m.blocked & ~dropped)
-    assert all(shapely.Polygon(p).is_valid and shapely.Polygon(p).interiors == [] or True for p in polys)
+    assert polys, "no polygons"
     for p in polys:
         P = shapely.Polygon(p)
         assert P.is_valid and len(P.interiors) == 0
