@@ -267,8 +267,12 @@ def test_non_kkt_points_move(metric):
     m = NeurodynamicModel(P, cfg(metric=metric, max_steps=5))
     # a feasible point that is not stationary: the primal layer moves
     x0 = np.zeros((1, 3))
-    r = m.run(x0, P0, LAM_STAR[None], MU_STAR[None])
-    assert r.steps >= 1 and r.residual.max() >= 0.0  # it had to move (x0 is no KKT point) ...
+    r = m.run(x0, P0, LAM_STAR[None], MU_STAR[None], record=True)
+    # x0 is no KKT point, by hand: grad L(0) = 2 (0 - c) + lam* a + mu* e = (-3, -0.4, -0.2),
+    # so the natural residual ||0 - P_box(0 - grad L)||_inf = 1; the model sees that at step 0
+    # (g(0) = -0.3 <= 0 and h(0) = 0: no violation; complementarity 0.4 * 0.3 = 0.12 < 1) ...
+    assert r.trace["residual"][0, 0] == pytest.approx(1.0)
+    assert r.steps >= 1 and r.residual[0] < 0.1  # ... and moves toward x* (residual 1 -> < 0.1)
     assert np.abs(r.x - x0).max() > 0.1
     # x* with wrong multipliers is not an equilibrium of the joint state: the duals move
     # (the primal layer first moves to the penalty solution, ~3.5e-3 away, and comes back as
