@@ -352,7 +352,9 @@ def test_mutation_keeps_points_in_box(k):
     up, down = Y > X, Y < X
     assert ((Y[up] - X[up]) <= a ** -0.5 * (1 - X[up]) + 1e-12).all()
     assert ((X[down] - Y[down]) <= a ** -0.5 * (X[down] + 1) + 1e-12).all()
-    assert (Y[X == 1.0] <= 1.0).all() and (Y[X == -1.0] >= -1.0).all()
+    # the points on a bound (20 of the 400, all five coordinates: 100 per bound) are not stuck
+    # there: those that move, move inward (about half have sigma < 0 at x = 1, > 0 at x = -1)
+    assert (Y[X == 1.0] < 1.0).sum() >= 20 and (Y[X == -1.0] > -1.0).sum() >= 20
 
 
 def test_mutation_shrinks_with_iterations():
