@@ -91,6 +91,7 @@ class Planner:
     name = "planner"
 
     def reset(self, world: World) -> None:
+        """Before the first step: keep the :class:`World` (``self.world``); clear ``neurons`` and ``extra``."""
         self.world = world
         self.neurons: dict = {}
         self.extra: dict = {}
@@ -99,14 +100,17 @@ class Planner:
         """The measurement at time t, before the runner's switching decisions."""
 
     def switch_ready(self, i: int, z: np.ndarray) -> bool:
+        """May the runner switch from waypoint ``i`` to ``i + 1``? (default: the present position decides)"""
         w = self.world
         return switch_ready(w.route, i, z, np.asarray(z, float)[None, :2], float(w.resolved["geometry"]["beta"]))
 
     def terminal_ready(self, i: int, z: np.ndarray) -> bool:
+        """May the runner enter the terminal phase at the last waypoint ``i``? (default: the present position decides)"""
         w = self.world
         return terminal_ready(w.route, i, z, np.asarray(z, float)[:2], float(w.resolved["geometry"]["beta"]))
 
     def plan(self, obs: Observation) -> PlanStep:  # pragma: no cover - the protocol
+        """The inputs from ``obs.t`` on (at least Tc/h rows) and the step's records: implement this."""
         raise NotImplementedError
 
     def executed(self, n: int) -> None:

@@ -18,6 +18,9 @@ import numpy as np
 
 @dataclass
 class SolveResult:
+    """One solve's answer: the best point, its scaled objective and violation (at that point,
+    honestly), whether it is feasible to ``cno.feas_tol``, counts and times, and why it failed."""
+
     x: np.ndarray  # (n,) best decision vector (normalised inputs)
     f: float  # scaled objective of x
     feasible: bool
