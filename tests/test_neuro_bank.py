@@ -11,38 +11,31 @@ there with its multipliers the network must stay put (an equilibrium).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from neuroplan.bench import bank as B
 from neuroplan.bench import harness as H
 from neuroplan.config import load_defaults, load_vehicle, vehicle_from_resolved
 from neuroplan.solvers.cno import CNO
 from neuroplan.solvers.neurodynamics import NeurodynamicModel, kkt_residual
 from neuroplan.vehicles import make_vehicle
 
-BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
 #: per vehicle two navigation problems (a first step, a step right after a waypoint switch
 #: or a regular one), a terminal one, and one of the hard set
 CASES = ["a-uwv-s0-k000", "b-uwv-s1-k021", "a-uwv-s0-k054", "b-uwv-trap-k001",
          "d-asv-s0-k020", "d-asv-s1-k004", "d-asv-s1-k026", "d-asv-away0-k000"]
 EQUILIBRIA = ["a-uwv-s0-k000", "d-asv-s1-k004"]
 
-pytestmark = pytest.mark.skipif(not BANK.exists(), reason="no recorded bank")
-
 
 @pytest.fixture(scope="module")
-def bank():
-    bk = B.load_bank(BANK)
-    if bk.layout != B.BANK_LAYOUT:
-        pytest.skip(f"the bank was recorded for layout {bk.layout} (now {B.BANK_LAYOUT}): run neuroplan bench")
+def bank(recorded_bank):
+    bk = recorded_bank  # (conftest: fails, saying how to re-record it, if missing or of another layout)
     # the problems' parameter vectors must fit today's problems (recorded multipliers that no
     # longer fit the rows are not used here: CNO does not take them, IPOPT then starts primal-only)
     bad = [p.problem for p in bk.problems if p.problem in CASES and p.pvec.size != _problem(bk, p.problem)[1].n_param]
     if bad:
-        pytest.skip(f"the bank's parameter vectors do not fit today's problems ({bad[0]}): run neuroplan bench")
+        pytest.fail(f"the bank's parameter vectors do not fit today's problems ({bad[0]}): re-record it "
+                    "with `neuroplan bench --rebuild-bank` and commit results/bench/", pytrace=False)
     return bk
 
 

@@ -6,8 +6,6 @@ point with either projection."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -203,25 +201,18 @@ def test_nonfinite_stage_data_stay_put():
     assert got[3][keep].all()
 
 
-BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
-
-
-@pytest.mark.skipif(not BANK.exists(), reason="no recorded bank")
 @pytest.mark.parametrize("case", ["a-uwv-s0-k000", "d-asv-s1-k004"])
-def test_cno_with_either_projection_returns_the_same_point(case):
+def test_cno_with_either_projection_returns_the_same_point(case, recorded_bank):
     """On a recorded problem stretched to K = 40, CNO with neuro.projection: stages and dense
     (the same random stream) ends at the same point to 1e-6 (the rounding of the two kernels is
     not the same, and the models' paths carry it: 1e-8 apart on d-asv-s1-k004), feasible, with the
     same objective to 1e-9."""
-    from neuroplan.bench import bank as Bk
     from neuroplan.bench import harness as H
     from neuroplan.bench.scaling import _resize_warm
     from neuroplan.config import vehicle_from_resolved
     from neuroplan.solvers.cno import CNO
     from neuroplan.vehicles import make_vehicle
-    bk = Bk.load_bank(BANK)
-    if bk.layout != Bk.BANK_LAYOUT:
-        pytest.skip("the bank was recorded for another layout")
+    bk = recorded_bank  # (conftest: fails, saying how to re-record it, if missing or of another layout)
     bp = next(p for p in bk.problems if p.problem == case)
     res0 = H.apply_settings(bk.runs[bp.run], {})
     nx = make_vehicle(vehicle_from_resolved(res0)).nx

@@ -6,8 +6,6 @@ generated code grows with the horizon only by the sparsity data."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -19,7 +17,6 @@ from neuroplan.problems.codegen import _source
 from neuroplan.problems.stagewise import FATROP_OPTS, StagewiseProblem
 from neuroplan.vehicles import make_vehicle
 
-BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
 #: per vehicle a navigation problem (a first step: the vehicle at rest) and a terminal one
 CASES = ["a-uwv-s0-k000", "a-uwv-s0-k054", "d-asv-s1-k004", "d-asv-s1-k026"]
 #: problems on which FATROP (warm) and warm IPOPT reach the same local minimum (measured: on 39
@@ -27,14 +24,10 @@ CASES = ["a-uwv-s0-k000", "a-uwv-s0-k054", "d-asv-s1-k004", "d-asv-s1-k026"]
 #: against 55.51)
 SAME_MINIMUM = ["a-uwv-s0-k000", "d-asv-s0-k004"]
 
-pytestmark = pytest.mark.skipif(not BANK.exists(), reason="no recorded bank")
-
 
 @pytest.fixture(scope="module")
-def problems():
-    bk = B.load_bank(BANK)
-    if bk.layout != B.BANK_LAYOUT:
-        pytest.skip(f"the bank was recorded for layout {bk.layout} (now {B.BANK_LAYOUT})")
+def problems(recorded_bank):
+    bk = recorded_bank  # (conftest: fails, saying how to re-record it, if missing or of another layout)
     store = H._Problems()
     out = {}
     for bp in bk.problems:

@@ -7,29 +7,21 @@ does not depend on K."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from neuroplan.bench import bank as B
 from neuroplan.bench import harness as H
 from neuroplan.config import vehicle_from_resolved
 from neuroplan.problems.codegen import _source
 from neuroplan.problems.structured import adjoint_rows, forward_rows, row_groups
 from neuroplan.vehicles import make_vehicle
 
-BANK = Path(__file__).resolve().parents[1] / "results" / "bench" / "bank.npz"
 CASES = ["a-uwv-s0-k000", "a-uwv-s0-k054", "d-asv-s1-k004", "d-asv-s1-k026"]
-
-pytestmark = pytest.mark.skipif(not BANK.exists(), reason="no recorded bank")
 
 
 @pytest.fixture(scope="module")
-def recorded():
-    bk = B.load_bank(BANK)
-    if bk.layout != B.BANK_LAYOUT:
-        pytest.skip(f"the bank was recorded for layout {bk.layout} (now {B.BANK_LAYOUT})")
+def recorded(recorded_bank):
+    bk = recorded_bank  # (conftest: fails, saying how to re-record it, if missing or of another layout)
     out = {bp.problem: (bp, bk.runs[bp.run]) for bp in bk.problems if bp.problem in CASES}
     assert sorted(out) == sorted(CASES)
     return out
