@@ -79,6 +79,9 @@ def _problem(vehicle: str, kind: str, max_facets: int):
 
 
 def _steps():
+    if not BANK.exists():  # committed with the repository: a missing file fails, never skips
+        pytest.fail(f"{BANK} is missing (git restores the committed one; or record it again: "
+                    ".venv/bin/python tests/data/make_accept_steps.py)", pytrace=False)
     d = np.load(BANK, allow_pickle=True)
     for k in range(len(d["terrain"])):
         yield {key: d[key][k] for key in d.files}
@@ -117,7 +120,6 @@ def _replay(rec, i):
     return v_bk, out, ctx.recovering
 
 
-@pytest.mark.skipif(not BANK.exists(), reason="no recorded steps (run tests/data/make_accept_steps.py)")
 def test_recorded_steps_backup_feasible_and_feasible_points_accepted():
     n_steps, n_points, n_recovery, vehicles, terrains = 0, 0, 0, set(), set()
     failures = []
