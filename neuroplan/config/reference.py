@@ -86,8 +86,8 @@ def undocumented(sections: dict[str, type] | None = None, defaults: dict | None 
             if not _is_spec(md.get("spec")):
                 missing.append("spec")
             if missing:
-                out.append(f"{name}.{key}: no description ({', '.join(missing)}): declare it with "
-                           f"described(unit, spec, doc) in {_SETTINGS_FILE}")
+                out.append(f"{name}.{key}: no description ({', '.join(missing)}): give the field "
+                           f"described(unit, spec, doc)")
         if defaults is not None:
             sec = defaults.get(name)
             if not isinstance(sec, dict):

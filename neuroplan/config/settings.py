@@ -2,9 +2,12 @@
 
 Every default lives once, in ``configs/defaults.yaml``; the frozen dataclasses below declare
 the sections and keys it must have and their types, and hold no default values of their
-own. :func:`load_defaults` refuses a defaults file with a missing, unknown or mistyped key,
-and :func:`settings_from_resolved` gives the typed view of a resolved run config, so code
-reads ``settings.cno.particles`` rather than a dictionary lookup with a fallback. Overrides
+own; each field carries its description instead (unit, SPEC section, meaning: :func:`described`),
+from which :mod:`neuroplan.config.reference` generates ``docs/reference/configuration.md``
+(``python -m neuroplan.config.reference --write``). :func:`load_defaults` refuses a defaults
+file with a missing, unknown or mistyped key, and :func:`settings_from_resolved` gives the
+typed view of a resolved run config, so code reads ``settings.cno.particles`` rather than a
+dictionary lookup with a fallback. Overrides
 (dotted keys in an experiment or sweep) are type-checked against the default they replace
 (:func:`check_against_default`), with the value rules of _POSITIVE, _CHOICES and _RANGES.
 """
@@ -20,7 +23,6 @@ from .errors import ConfigError
 from .errors import show as _show
 from .resources import DEFAULTS_FILE, data_root
 from .yamlio import read_yaml
-
 
 # ----------------------------------------------------------------------------- descriptions
 #: the SPEC marker of a key or section that SPEC does not name (the project's own setting)
