@@ -3,9 +3,9 @@
 * The README's quick start (the shell block after ``<!-- quickstart -->``) runs as written in a
   temporary folder against the installed package (the ``neuroplan`` executable beside
   ``sys.executable``) and writes the page it names.
-* Every ``neuroplan/...`` path, ``neuroplan.x.y`` module and ``make`` target that README.md,
-  REPRODUCTION.md or docs/**/*.md name exists (:func:`stale_names`); a test shows the check
-  failing on a doc that names a missing module.
+* Every ``neuroplan/...`` path, ``neuroplan.x.y`` module, ``make`` target and relative link
+  that README.md, REPRODUCTION.md or docs/**/*.md name exists (:func:`stale_names`); a test
+  shows the check failing on a doc that names a missing module.
 
 The quick start runs through ``bash -e -x``, the block whole, not each line through its own
 ``bash -c``: the block writes its terrain and experiment YAML with here-documents, whose lines
@@ -64,6 +64,7 @@ def _code_parts(text: str) -> list[str]:
 
 _PATH = re.compile(r"(?<![\w./~-])neuroplan/[\w./*-]*")
 _MODULE = re.compile(r"(?<![\w./-])neuroplan(?:\.[A-Za-z_]\w*)+")
+_LINK = re.compile(r"\]\(([^)\s]+)\)")
 _MAKE = re.compile(r"(?:^|[\s;&|(`$])make\s+((?:[A-Z_]+=\S+\s+|-\S+\s+)*)([a-z][\w-]*)", flags=re.M)
 
 
@@ -91,9 +92,9 @@ def _defines(module: Path, name: str) -> bool:
 
 
 def stale_names(files: list[Path], root: Path = ROOT) -> list[str]:
-    """Every ``neuroplan/...`` path, ``neuroplan.x`` module name (in code) and ``make`` target
-    (in code) that the Markdown ``files`` name and that does not exist under ``root``: one line
-    per miss, ``file: kind 'name'``. An empty list means no stale name."""
+    """Every ``neuroplan/...`` path, ``neuroplan.x`` module name (in code), ``make`` target (in
+    code) and relative Markdown link that the Markdown ``files`` name and that does not exist
+    under ``root``: one line per miss, ``file: kind 'name'``. An empty list means no stale name."""
     targets = make_targets(root / "Makefile")
     misses: list[str] = []
     for f in files:
@@ -105,6 +106,10 @@ def stale_names(files: list[Path], root: Path = ROOT) -> list[str]:
                 path = path.split("*")[0]
             if not (root / path).exists():
                 misses.append(f"{where}: path '{path}'")
+        for m in _LINK.finditer(text):
+            target = m.group(1).split("#")[0]
+            if target and not re.match(r"[a-z]+:", target) and not (f.parent / target).exists():
+                misses.append(f"{where}: link '{m.group(1)}'")
         for code in _code_parts(text):
             for m in _MODULE.finditer(code):
                 dotted = m.group(0)
@@ -138,8 +143,9 @@ def test_stale_names_fails_on_a_missing_module(tmp_path):
     assert stale_names([good], tmp_path) == []
     bad = tmp_path / "bad.md"
     bad.write_text("Procedure 1 (`neuroplan/procedure.py`), `neuroplan.sim.plant`, "
-                   "`neuroplan.sim.runner.World`, `make reproduce`; the prose may make sense.\n")
+                   "`neuroplan.sim.runner.World`, `make reproduce`; the prose may make sense; [a page](gone.md).\n")
     assert stale_names([bad], tmp_path) == [
+        "bad.md: link 'gone.md'",
         "bad.md: make target 'reproduce'",
         "bad.md: module 'neuroplan.sim.plant'",
         "bad.md: module 'neuroplan.sim.runner.World'",
