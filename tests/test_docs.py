@@ -179,6 +179,7 @@ def test_quickstart_runs_as_written(tmp_path):
     bindir = Path(sys.executable).parent
     assert (bindir / "neuroplan").is_file(), f"no neuroplan executable beside {sys.executable}"
     env = dict(os.environ, PATH=f"{bindir}{os.pathsep}{os.environ.get('PATH', '')}")
+    env.pop("NEUROPLAN_JIT", None)  # as a user runs it: compiled (tests/conftest.py sets NEUROPLAN_JIT=0)
     script = tmp_path / "quickstart.sh"
     script.write_text(block)
     work = tmp_path / "work"
