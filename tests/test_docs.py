@@ -192,3 +192,8 @@ def test_quickstart_runs_as_written(tmp_path):
     text = html.read_text()
     assert "<html" in text.lower() and "PASS" in text
     assert str(page) in proc.stdout, f"neuroplan report did not print {page}"
+    # what the README says of the output: both reach the goal, NDP passes, DSP's bounds are reported
+    assert "0 failed; results: 0 missed the goal" in proc.stdout, proc.stdout[-2000:]
+    assert re.search(r"-ndp-\S+\s.*\sPASS$", proc.stdout, flags=re.M), proc.stdout[-2000:]
+    assert re.search(r"-dsp-\S+\s.*PASS\(bounds reported\)$", proc.stdout, flags=re.M), proc.stdout[-2000:]
+    assert (work / "room.png").is_file()
