@@ -9,9 +9,14 @@ iterations; NEUROPLAN_JIT=0, so IPOPT runs interpreted and compiles nothing).
 Three broken solver plugins each break one contract and only that one (they pass the other
 checks): ``Jittery`` draws from an unseeded generator (not deterministic), ``Flattering``
 reports violation 0 and feasible for whatever it returns (under-reports its violation),
-``Dawdler`` sleeps past its budget (ignores it). A broken planner plugin (``Wobbly``,
+``Dawdler`` works past its budget (ignores it). A broken planner plugin (``Wobbly``,
 registered through a faked distribution as in tests/test_plugins.py) jitters its inputs from
 the wall clock: the planner battery's byte-identity check fails on it.
+
+The budget checks judge a call by its CPU time (and by its wall time only past 10 x the limit),
+so that a loaded machine cannot fail a call that keeps its budget: a solver and a planner that
+work past their budgets fail them, one that sleeps far past fails, and one that is merely slow
+in wall time (sleeps 1 s, as a call waiting for a CPU on a loaded machine would) passes.
 """
 
 from __future__ import annotations
@@ -102,11 +107,35 @@ class Flattering(Honest):
         return SolveResult(x.copy(), f, True, 0.0, 1, 1, 0.0, 0.0, False, None, "")
 
 
+def spin(cpu_s: float) -> None:
+    """Work (burn CPU time) for ``cpu_s`` seconds of this process's CPU time, however loaded the machine."""
+    end = time.process_time() + cpu_s
+    while time.process_time() < end:
+        pass
+
+
 class Dawdler(Honest):
-    """Ignores its budget: always works 1.5 s."""
+    """Ignores its budget: always works 1.5 s of CPU time."""
 
     def solve(self, pvec, warm, rng, budget_s=None, record=False):
-        time.sleep(1.5)
+        spin(1.5)
+        return super().solve(pvec, warm, rng, budget_s, record)
+
+
+class Sleeper(Honest):
+    """Ignores its budget without working: sleeps past WAIT_MULTIPLE x the limit of a 0.01 s budget."""
+
+    def solve(self, pvec, warm, rng, budget_s=None, record=False):
+        time.sleep(B.WAIT_MULTIPLE * (B.BUDGET_MULTIPLE * 0.01 + B.BUDGET_SLACK_S) + 0.3)
+        return super().solve(pvec, warm, rng, budget_s, record)
+
+
+class Queued(Honest):
+    """Keeps its budget but returns late in wall time (1 s, of which little is CPU time), as a
+    call that waits for a CPU on a loaded machine does."""
+
+    def solve(self, pvec, warm, rng, budget_s=None, record=False):
+        time.sleep(1.0)
         return super().solve(pvec, warm, rng, budget_s, record)
 
 
@@ -134,7 +163,8 @@ def test_a_correct_minimal_solver_passes(uwv_cases):
     (Flattering, "honest", r"solver 'flattering' on problem 'infeasible' under-reports its violation: it reports 0, "
                            r"the problem recomputes \d"),
     (Dawdler, "budget", r"solver 'dawdler' ignores its wall-clock budget: a solve of problem 'start' given 0.1 s "
-                        r"took \d+\.\d{3} s \(limit 2 x budget \+ 0.5 s = 0.7 s\)"),
+                        r"took \d+\.\d{3} s of wall time and 1\.5\d\d s of CPU time \(limit 2 x budget \+ 0.5 s = 0.7 s of CPU and "
+                        r"wall time, or 7 s of wall time\)"),
 ])
 def test_the_battery_fails_a_broken_solver_with_a_clear_message(uwv_cases, broken, check, message):
     name = broken.__name__.lower()
@@ -147,6 +177,54 @@ def test_the_battery_fails_a_broken_solver_with_a_clear_message(uwv_cases, broke
     for other in {Jittery: ("honest", "budget", "degenerate"), Flattering: ("deterministic", "budget"),
                   Dawdler: ()}[broken]:
         CHECKS[other](broken, uwv_cases, name)
+
+
+def test_a_solver_that_sleeps_far_past_its_budget_fails_and_one_slow_in_wall_time_passes(uwv_cases):
+    start = {"start": uwv_cases["start"]}
+    with pytest.raises(B.BatteryFailure, match=r"solver 'sleeper' ignores its wall-clock budget: a solve of problem "
+                                               r"'start' given 0.01 s took 5\.\d{3} s of wall time and 0\.\d{3} s of CPU time "
+                                               r"\(limit .* = 0.52 s of CPU and wall time, or 5.2 s of wall time\)"):
+        B.check_solver_budget(Sleeper, start, "sleeper", budget_s=0.01)
+    B.check_solver_budget(Queued, uwv_cases, "queued")  # 1 s of wall time against a 0.7 s limit: passes
+
+
+def test_over_budget_judges_cpu_time_and_wall_time_only_grossly():
+    limit = 0.7
+    assert not B.over_budget(B.Took(0.3, 0.3), limit)
+    assert not B.over_budget(B.Took(3.0, 0.3), limit)  # waited for a CPU: not its work
+    assert not B.over_budget(B.Took(0.5, 1.0), limit)  # two threads within the limit
+    assert B.over_budget(B.Took(0.8, 0.8), limit)  # worked past it
+    assert B.over_budget(B.Took(7.01, 0.0), limit)  # slept far past it
+
+
+class Stepper(Planner):
+    """Rolls forward slowly; ``stall(t)`` is what it does first in the step at time t."""
+
+    def __init__(self, stall):
+        self.stall = stall
+
+    def plan(self, obs):
+        self.stall(obs.t)
+        V = self.world.vehicle
+        tau = np.full((V.n_exec, V.m), 1e-3)
+        return PlanStep(tau, StepRecord(obs.t, obs.phase, obs.waypoint, True, 0.0, 0.0, 1, 1, 0.0))
+
+
+def test_the_planner_battery_fails_a_planner_that_works_past_its_budget(tmp_path, monkeypatch):
+    resolved = B.tiny_case("dsp", "uwv", Tp=1.0)  # two steps of Tc = 0.5 s: limit 2 x 0.5 + 0.5 = 1.5 s
+    monkeypatch.setattr(B, "make_planner", lambda r: Stepper(lambda t: spin(1.7) if t == 0.0 else None))
+    run = B.planner_run(resolved, tmp_path / "spin")
+    assert len(run.step_times) == 2 and run.step_times[0].cpu >= 1.7 and run.step_times[1].cpu < 0.5
+    with pytest.raises(B.BatteryFailure, match=r"planner 'stepper' ignores its wall-clock budget: step 0 took "
+                                               r"\d+\.\d{3} s of wall time and 1\.7\d\d s of CPU time, its budget is 0.5 s \(limit "
+                                               r"2 x budget \+ 0.5 s = 1.5 s of CPU and wall time, or 15 s of wall "
+                                               r"time; 1 of 2 steps over\)"):
+        B.check_planner_budget(run, "stepper")
+    # slow in wall time only (2 s asleep, as a step waiting for a CPU): within its budget
+    monkeypatch.setattr(B, "make_planner", lambda r: Stepper(lambda t: time.sleep(2.0) if t == 0.0 else None))
+    run = B.planner_run(resolved, tmp_path / "sleep")
+    assert run.step_times[0].wall >= 2.0
+    B.check_planner_budget(run, "stepper")
 
 
 def test_flattering_is_caught_calling_nan_feasible(uwv_cases):

@@ -18,7 +18,8 @@ at the inflation's distance, NaN in the step's state):
   recomputes at the returned point, the point is in the box, ``feasible`` agrees with
   ``cno.feas_tol``;
 * :func:`check_solver_budget`: a solve given a small budget returns within
-  :data:`BUDGET_MULTIPLE` x budget + :data:`BUDGET_SLACK_S`;
+  :data:`BUDGET_MULTIPLE` x budget + :data:`BUDGET_SLACK_S` (judged as :func:`over_budget`
+  judges it: by the work done, which a loaded machine does not stretch);
 * :func:`check_solver_degenerate`: on the degenerate problems Procedure 1's guarded solve
   returns (an exception other than a numerical fault would crash the run) and NaN is never
   called feasible.
@@ -30,7 +31,7 @@ loop through neuroplan's runner and plant on a tiny case (:func:`planner_run`):
   trajectory.csv bytes;
 * :func:`check_planner_safe`: ``neuroplan verify``'s checks pass on its run folder;
 * :func:`check_planner_budget`: every step's ``plan`` returns within the multiple of the
-  step's budget (its solver's ``budget_s``, else Tc);
+  step's budget (its solver's ``budget_s``, else Tc), judged the same way;
 * :func:`check_planner_degenerate`: from a start at rest facing a wall the case completes,
   verified, or crashes cleanly (an ordinary exception, ``traceback.txt`` in its folder);
 * :func:`check_planner_nan`: a NaN measurement gives finite inputs, or an ordinary exception.
@@ -53,6 +54,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -83,9 +85,13 @@ from ..vehicles import Vehicle, make_vehicle
 from ..world.gridpath import plan_route
 
 #: a budgeted call returns within BUDGET_MULTIPLE x budget + BUDGET_SLACK_S (one iteration, the
-#: final evaluation of candidates, a loaded machine)
+#: final evaluation of candidates), judged by :func:`over_budget`
 BUDGET_MULTIPLE = 2.0
 BUDGET_SLACK_S = 0.5
+#: a call whose wall time alone passes WAIT_MULTIPLE x the limit is over budget whatever its CPU
+#: time (it sleeps or waits on something else past its budget); below that, waiting is taken for
+#: a loaded machine's run queue (see :func:`over_budget`)
+WAIT_MULTIPLE = 10.0
 #: the small budget of :func:`check_solver_budget` (s)
 SMALL_BUDGET_S = 0.1
 #: RK4 at the vehicle's h against the continuous dynamics, per step, relative to the state scale
@@ -215,15 +221,59 @@ def _label(kind: str, name) -> str:
     return f"{kind} {name!r}"
 
 
+def _clocks() -> tuple[float, float]:
+    """(wall time, CPU time) now: the CPU time of every thread of this process and of its
+    children that have ended (a solver that hands its work to a subprocess is counted too)."""
+    t = os.times()
+    return time.perf_counter(), time.process_time() + t.children_user + t.children_system
+
+
+@dataclass(frozen=True)
+class Took:
+    """What a budgeted call took: wall time and CPU time (s), as :func:`_clocks` counts them."""
+    wall: float
+    cpu: float
+
+
+def _since(start: tuple[float, float]) -> Took:
+    wall, cpu = _clocks()
+    return Took(wall - start[0], cpu - start[1])
+
+
+def over_budget(took: Took, limit: float) -> bool:
+    """Whether a call that took ``took`` ran past ``limit`` seconds, judged so that a loaded
+    machine cannot fail a call that keeps its budget, and a call that ignores it still fails.
+
+    Wall time alone cannot tell: on a machine shared with other work a call waits for a CPU,
+    and its wall time stretches by the length of the run queue (on 2 cores running a test
+    suite, a background sweep and other jobs, DSP's steps took 0.03-0.16 s of CPU time and twice
+    that of wall time, and in a full suite on a fresh clone one passed its limit). The CPU time of the call is its work, which the queue does not stretch: a call is
+    over budget when its CPU time passes the limit, and its wall time too (a call that spreads
+    its work over threads may spend more CPU time than wall time within its budget). A call
+    that ignores its budget by sleeping or waiting on something the CPU time does not see is
+    over budget when its wall time alone passes WAIT_MULTIPLE x the limit, which no run queue
+    of a working machine reaches."""
+    return (took.wall > limit and took.cpu > limit) or took.wall > WAIT_MULTIPLE * limit
+
+
+def _took_text(took: Took) -> str:
+    return f"{took.wall:.3f} s of wall time and {took.cpu:.3f} s of CPU time"
+
+
+def _limit_text(budget_s: float, limit: float) -> str:
+    return (f"limit {BUDGET_MULTIPLE:g} x budget + {BUDGET_SLACK_S:g} s = {limit:g} s of CPU and wall time, "
+            f"or {WAIT_MULTIPLE * limit:g} s of wall time")
+
+
 def _solve(factory, case: HorizonCase, seed: int, budget_s: float | None, solver=None,
-           resolved: dict | None = None) -> tuple[SolveResult, float, object]:
+           resolved: dict | None = None) -> tuple[SolveResult, Took, object]:
     solver = solver if solver is not None else factory(case.problem, resolved or case.resolved)
     if budget_s is None:
         budget_s = float(getattr(solver, "budget_s", case.problem.vehicle.Tc))
-    t0 = time.perf_counter()
+    start = _clocks()
     res = solver.solve(np.array(case.pvec, float, copy=True), case.warm_copy(), np.random.default_rng(seed),
                        budget_s, False)
-    return res, time.perf_counter() - t0, solver
+    return res, _since(start), solver
 
 
 def _same(a, b) -> bool:
@@ -313,7 +363,8 @@ def check_solver_honest(factory, cases: dict[str, HorizonCase], name: str = "sol
 def check_solver_budget(factory, cases: dict[str, HorizonCase], name: str = "solver", budget_s: float = SMALL_BUDGET_S,
                         settings: dict | None = None, seed: int = 7) -> None:
     """A solve given ``budget_s`` (the start and the infeasible problem, where a solver works
-    longest) returns within ``BUDGET_MULTIPLE * budget_s + BUDGET_SLACK_S``. ``settings``:
+    longest) returns within ``BUDGET_MULTIPLE * budget_s + BUDGET_SLACK_S``, as
+    :func:`over_budget` judges it (by its CPU time, and by its wall time only grossly). ``settings``:
     dotted keys of the resolved config set to ``budget_s`` first (where the solver's own
     settings hold its budget, e.g. ``{"ipopt.budget_s"}``); the solve is passed ``budget_s``."""
     limit = BUDGET_MULTIPLE * budget_s + BUDGET_SLACK_S
@@ -329,9 +380,9 @@ def check_solver_budget(factory, cases: dict[str, HorizonCase], name: str = "sol
                 _, took, _ = _solve(factory, cases[c], seed, budget_s, resolved=resolved)
             except NUMERICAL_FAULTS:
                 continue  # a failed solve; check_solver_degenerate judges what raises
-        if took > limit:
+        if over_budget(took, limit):
             _fail(f"{_label('solver', name)} ignores its wall-clock budget: a solve of problem {c!r} given "
-                  f"{budget_s:g} s took {took:.3f} s (limit {BUDGET_MULTIPLE:g} x budget + {BUDGET_SLACK_S:g} s = {limit:g} s)")
+                  f"{budget_s:g} s took {_took_text(took)} ({_limit_text(budget_s, limit)})")
 
 
 def check_solver_degenerate(factory, cases: dict[str, HorizonCase], name: str = "solver", seed: int = 7) -> None:
@@ -355,12 +406,13 @@ def check_solver_degenerate(factory, cases: dict[str, HorizonCase], name: str = 
 
 # ============================================================================ planners
 class _Timed(Planner):
-    """A planner with every ``plan`` call timed (the runner sees the planner itself)."""
+    """A planner with every ``plan`` call timed, wall and CPU time (the runner sees the planner
+    itself)."""
 
     def __init__(self, inner):
         self.inner = inner
         self.name = getattr(inner, "name", "planner")
-        self.times: list[float] = []
+        self.times: list[Took] = []
 
     def reset(self, world):
         self.inner.reset(world)
@@ -375,11 +427,11 @@ class _Timed(Planner):
         return self.inner.terminal_ready(i, z)
 
     def plan(self, obs):
-        t0 = time.perf_counter()
+        start = _clocks()
         try:
             return self.inner.plan(obs)
         finally:
-            self.times.append(time.perf_counter() - t0)
+            self.times.append(_since(start))
 
     def executed(self, n):
         self.inner.executed(n)
@@ -401,7 +453,7 @@ class _Timed(Planner):
 class PlannerRun:
     run_dir: Path
     metrics: dict
-    step_times: list
+    step_times: list  # of Took, one per plan call
     budget_s: float
 
 
@@ -448,14 +500,17 @@ def check_planner_safe(run: PlannerRun, name: str) -> None:
 
 def check_planner_budget(run: PlannerRun, name: str) -> None:
     """Every step's ``plan`` returned within ``BUDGET_MULTIPLE`` x the step's budget (its
-    solver's ``budget_s`` for Procedure 1, else Tc) + ``BUDGET_SLACK_S``."""
+    solver's ``budget_s`` for Procedure 1, else Tc) + ``BUDGET_SLACK_S``, as :func:`over_budget`
+    judges it (by its CPU time, and by its wall time only grossly)."""
     if not run.step_times:
         _fail(f"{_label('planner', name)} planned no step")
     limit = BUDGET_MULTIPLE * run.budget_s + BUDGET_SLACK_S
-    worst = int(np.argmax(run.step_times))
-    if run.step_times[worst] > limit:
+    over = [k for k, took in enumerate(run.step_times) if over_budget(took, limit)]
+    if over:
+        worst = max(over, key=lambda k: run.step_times[k].cpu)
         _fail(f"{_label('planner', name)} ignores its wall-clock budget: step {worst} took "
-              f"{run.step_times[worst]:.3f} s, its budget is {run.budget_s:g} s (limit {limit:g} s)")
+              f"{_took_text(run.step_times[worst])}, its budget is {run.budget_s:g} s ({_limit_text(run.budget_s, limit)}; "
+              f"{len(over)} of {len(run.step_times)} steps over)")
 
 
 def check_planner_degenerate(resolved: dict, folder: str | Path, name: str | None = None) -> str:
