@@ -11,8 +11,10 @@ one contract each on it:
     consistent dynamics and no collision for every planner; bounds pass for ndp and ipopt
     and are reported (never failed) for dsp (SPEC §4.4);
 (c) determinism: the same seed gives a byte-identical trajectory.csv;
-(d) wall-clock budget: with a per-solve budget of 1 ms the run still completes safely and
-    every ndp solve stops within budget + 0.5 s;
+(d) wall-clock budget: with a per-solve budget of 1 ms the run of ndp and of ipopt (dsp has no
+    budget) still completes safely, and every solve stops on its budget after less work than
+    any solve of the same planner's run without it (counted in iterations and evaluations, not
+    timed: a count does not stretch on a loaded machine);
 (e) progress toward the goal.
 
 Runs are on terrain ``quick`` with a short Tp (UWV 6 s, ASV 15 s) and a small CNO
@@ -64,9 +66,6 @@ BUDGETED = ("ndp", "ipopt")
 TP = {"uwv": 6.0, "asv": 15.0}
 OVERRIDES = {"cno.particles": 4, "cno.max_iterations": 2}
 TINY_BUDGET_S = 1e-3
-#: slack of a budgeted solve over its budget (one neurodynamic run / IPOPT iteration, the
-#: final candidate evaluation, on a loaded machine)
-BUDGET_SLACK_S = 0.5
 
 
 @dataclass
@@ -294,11 +293,14 @@ def test_same_seed_same_bytes(planner_runs, planner, vehicle):
 
 
 # ============================================================================ (d) budget
+@pytest.fixture(params=BUDGETED)
+def budgeted(request) -> str:
+    return request.param
+
+
 @pytest.fixture
-def tiny(planner_runs, planner, vehicle) -> PlannerRun:
-    if planner not in BUDGETED:
-        pytest.skip(f"{planner} has no per-solve wall-clock budget")
-    return planner_runs(planner, vehicle, "tiny")
+def tiny(planner_runs, budgeted, vehicle) -> PlannerRun:
+    return planner_runs(budgeted, vehicle, "tiny")
 
 
 def test_tiny_budget_run_completes(tiny):
@@ -321,10 +323,21 @@ def test_tiny_budget_accepts_only_feasible_plans(tiny):
         assert s["timed_out"].astype(bool).any(), "the 1 ms budget never bit"
 
 
-def test_tiny_budget_solve_times(tiny):
-    st = tiny.steps
-    s = st.loc[st["phase"] != "hold", "solve_time_s"].to_numpy(float)  # a hold solves nothing
-    assert s.max() < TINY_BUDGET_S + BUDGET_SLACK_S, f"max solve time {s.max():.3f} s"
+def test_tiny_budget_cuts_the_work(planner_runs, tiny):
+    """Every solve stops on the 1 ms budget (timed_out) after less work than any solve of the
+    run with the default budget (20 s, never spent here): ndp after 1 CNO iteration of the 2
+    and fewer model evaluations (measured 4-10 against 73-110 on the UWV), ipopt before its
+    iterations (0 against 13-38). Counts, not times: on a loaded machine the budget is spent
+    after less work, never more, and a planner that ignored its budget would do the base run's."""
+    solved = tiny.steps[tiny.steps["phase"] != "hold"]  # a hold solves nothing
+    base = planner_runs(tiny.planner, tiny.vehicle_name)
+    base = base.steps[base.steps["phase"] != "hold"]
+    assert len(solved) and solved["timed_out"].astype(bool).all(), solved[["t", "timed_out", "iterations"]]
+    assert not base["timed_out"].astype(bool).any()
+    assert solved["iterations"].max() < base["iterations"].min(), (solved["iterations"].tolist(), base["iterations"].tolist())
+    if tiny.planner == "ndp":
+        assert solved["evaluations"].max() < base["evaluations"].min(), (solved["evaluations"].tolist(),
+                                                                          base["evaluations"].tolist())
 
 
 def test_tiny_budget_still_makes_progress(tiny):
