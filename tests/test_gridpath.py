@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-import time
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -196,12 +196,23 @@ def test_goal_enclosed_by_walls_is_unreachable(tmp_path):
 
 
 def test_huge_box_refused_before_allocating(tmp_path):
+    """Refused before the grid is allocated: the bytes allocated on the way (tracemalloc sees
+    numpy's buffers too) are counted, not the seconds, which a loaded machine stretches. The
+    grid the box asks for (4 x 10^10 cells of 0.05 m by default, 10^4 x max_grid_cells) would
+    be gigabytes at a byte a cell; refusing it allocates well under 10 MB."""
     t = _write(tmp_path, "huge", {**BASE, "box": [0, 10000, 0, 10000]})
-    t0 = time.perf_counter()
-    with pytest.raises(ConfigError) as ei:
-        plan_route(t, load_vehicle("uwv"), GEOM, 0)
+    V = load_vehicle("uwv")
+    cells = (10000 / float(GEOM["grid_cell"])) ** 2
+    assert cells > 100 * int(GEOM["max_grid_cells"])  # a grid of a byte per cell: > 100 x the cap
+    tracemalloc.start()
+    try:
+        with pytest.raises(ConfigError) as ei:
+            plan_route(t, V, GEOM, 0)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
     assert ei.value.key == "box" and "max_grid_cells" in ei.value.problem
-    assert time.perf_counter() - t0 < 1.0
+    assert peak < 10e6, f"{peak / 1e6:.1f} MB allocated before the refusal"
 
 
 def test_start_index_out_of_range():
