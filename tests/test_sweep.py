@@ -24,6 +24,8 @@ from neuroplan.experiments.sweep import SWEEP_CSV, SWEEP_PNG, TIMING_COLUMNS, lo
 from neuroplan.results import is_complete
 
 GRID4 = {"dsp.n": [5, 7], "seeds": [0, 1]}
+#: the bound on a wait for an event that a working sweep reaches within seconds (a hang fails)
+HANG_S = 300.0
 
 
 def _write_sweep(folder: Path, grid: dict, name: str = "s4", tp: float = 5.0, **extra) -> Path:
@@ -127,14 +129,18 @@ def test_sigkill_mid_sweep_then_resume(tmp_path):
     env = {**os.environ, "NEUROPLAN_JIT": "0"}
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # The waits below wait for events (the first case complete; every worker gone) and only bound
+    # a hang: no working sweep comes near them, however loaded the machine (the kill lands on the
+    # event, not at a time). The kill lands mid-sweep by construction: it follows the first
+    # complete case within a poll (20 ms), when 7 of the 8 cases are not complete.
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + HANG_S
         while time.monotonic() < deadline and proc.poll() is None and not (out.is_dir() and _runs(out)):
             time.sleep(0.02)
         assert proc.poll() is None, proc.stderr.read().decode()
         os.kill(proc.pid, signal.SIGKILL)  # the driver only: its workers must notice and stop
         proc.wait()
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + HANG_S
         while time.monotonic() < deadline:
             try:
                 os.killpg(proc.pid, 0)
