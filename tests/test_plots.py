@@ -21,8 +21,6 @@ from neuroplan.config import (
     load_terrain,
     load_vehicle,
     resolve_case,
-    terrain_from_resolved,
-    vehicle_from_resolved,
 )
 from neuroplan.experiments.driver import run_case
 from neuroplan.plots.figures import (
@@ -34,8 +32,7 @@ from neuroplan.plots.figures import (
 )
 from neuroplan.plots.tables import TABLE1_COLUMNS, table1_frame
 from neuroplan.results import read_run
-from neuroplan.vehicles import make_vehicle
-from neuroplan.world.gridpath import plan_routes
+from neuroplan.results.plans import read_plans
 
 CASES = [("a", "uwv", 10.0), ("d", "asv", 24.0)]
 
@@ -116,12 +113,18 @@ def test_plot_experiment_writes_ten_figures_and_table(plotted):
         for start in (0, 1):
             rows = df[(df.terrain == terrain) & (df.vehicle == vehicle) & (df.start == start)]
             run_dir = next(p for p in exp_dir.iterdir() if p.name.startswith(f"{terrain}-{vehicle}-dsp-s{start}-"))
-            cfg = read_run(run_dir).config
-            route = plan_routes(terrain_from_resolved(cfg), make_vehicle(vehicle_from_resolved(cfg)), cfg["geometry"])[start]
-            assert list(rows.waypoint) == list(range(1, route.n_waypoints + 1))
-            np.testing.assert_allclose(rows[["x_m", "y_m"]].to_numpy(), route.waypoints, atol=1e-6)
-            np.testing.assert_allclose(rows.radius_m.to_numpy(), route.radii, atol=1e-6)
+            run = read_run(run_dir)
+            cfg = run.config
+            # against what the run itself recorded while it ran (plans.npz: the route the planner
+            # was given; steps.csv: the waypoints it went through), not against the route planned
+            # again as the table plans it
+            used = read_plans(run_dir)
+            n = len(used["waypoints"])
+            assert list(rows.waypoint) == list(range(1, n + 1))
+            np.testing.assert_allclose(rows[["x_m", "y_m"]].to_numpy(), used["waypoints"], rtol=0, atol=1e-6)
+            np.testing.assert_allclose(rows.radius_m.to_numpy(), used["radii"], rtol=0, atol=1e-6)
             np.testing.assert_allclose(rows[["x_m", "y_m"]].to_numpy()[-1], cfg["terrain"]["goal"][:2], atol=1e-6)
+            assert run.steps["waypoint"].max() <= n and (not run.metrics["success"] or run.steps["waypoint"].max() == n)
             assert set(rows.h_s) == {cfg["horizon"]["h"]} and set(rows.T_s) == {cfg["horizon"]["T"]}
             assert set(rows.Tc_s) == {cfg["horizon"]["Tc"]}
 
