@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import os
 import shutil
 import subprocess
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import shapely
 import yaml
 
 from neuroplan.config import (
@@ -126,18 +128,51 @@ def test_command_line_is_deterministic(written, tmp_path):
 
 
 # ----------------------------------------------------------------------------- connectivity, loading
+#: shapely's buffer (8 segments a quarter circle) inscribes the inflated obstacles: a point
+#: outside one is at least e cos(pi / 16) > 0.98 e from the obstacle
+INSCRIBED = 0.98
+
+
+def _keeps_clear(points: np.ndarray, obstacles, e: float) -> float:
+    """The smallest distance of the polyline ``points`` from the (uninflated) obstacles, by
+    shapely on the file's polygons (not the grid's occupancy), over e."""
+    if not obstacles:
+        return math.inf
+    union = shapely.union_all([shapely.Polygon(o) for o in obstacles])
+    return float(shapely.distance(union, shapely.LineString(points))) / e
+
+
 def _check_world_file(path: Path, row: dict) -> None:
     terrain = load_terrain(str(path))  # the project's own terrain loading, from the file
     assert terrain.name == row["name"] and terrain.inflation == 0.0 and len(terrain.starts) == 1
     e_max = max(inflation_radius(terrain, v, GEOM) for v in VEHICLES)
     assert float(row["inflation_m"]) == pytest.approx(e_max, abs=1e-6)
+    doc = yaml.safe_load(path.read_text())  # start and goal as written, read without the project's loader
+    start, goal = np.asarray(doc["starts"][0][:2], float), np.asarray(doc["goal"][:2], float)
     for v in VEHICLES:
-        # grid path, waypoints and validated convex corridor cells at that vehicle's inflation
+        # the route `neuroplan run` plans from the file: grid path, waypoints, corridor cells
         route = plan_routes(terrain, v, GEOM)[0]
+        e = float(route.e)
         assert route.n_waypoints >= 1 and len(route.cells) == route.n_waypoints
-        assert np.allclose(route.waypoints[-1], terrain.goal[:2])
-        assert float(row[f"path_length_m_{v.name}"]) == pytest.approx(route.path_length, abs=1e-5)
         assert int(row[f"n_waypoints_{v.name}"]) == route.n_waypoints
+        # worlds.csv's path length, checked against geometry computed here rather than against
+        # the same plan_routes call again: it is the length of a path from the written start to
+        # the written goal that keeps the vehicle's inflation from every obstacle (shapely on
+        # the file's polygons), so no shorter than the straight line between them
+        length = float(row[f"path_length_m_{v.name}"])
+        path = np.asarray(route.path, float)
+        assert np.allclose(path[0], start) and np.allclose(path[-1], goal)
+        assert length == pytest.approx(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()), abs=1e-5)
+        assert length >= float(np.linalg.norm(goal - start)) - 1e-9
+        assert _keeps_clear(path, terrain.obstacles, e) >= INSCRIBED, v.name
+        # the waypoint chain from the start ends at the goal and each leg sees the next waypoint:
+        # past the inflated obstacles (the visibility walk), or, where a bunched waypoint was
+        # skipped, keeping the clearance its corridor needs (c + m_s + corridor_margin_extra)
+        chain = np.vstack([start, route.waypoints])
+        assert np.allclose(chain[-1], goal)
+        need = min(INSCRIBED * e, route.clearance + route.corridor_margin) / e
+        legs = [_keeps_clear(chain[j:j + 2], terrain.obstacles, e) for j in range(len(chain) - 1)]
+        assert min(legs) >= need - 1e-9, (v.name, legs, need)
     box = terrain.box
     for p in (terrain.starts[0][:2], terrain.goal[:2]):
         assert min(p[0] - box[0], box[1] - p[0], p[1] - box[2], box[3] - p[1]) >= 1.0 - 1e-9
