@@ -80,6 +80,19 @@ def run(experiment: Path = typer.Argument(..., help="experiment YAML (SPEC §9)"
     raise typer.Exit(code)
 
 
+@app.command("compile")
+def compile_(experiment: Path = typer.Argument(..., help="experiment or sweep YAML"),
+             jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="parallel cases (default: all cores)")) -> None:
+    """Compile ahead everything an experiment's (or sweep's) cases need, on all cores, into the cache."""
+    from .experiments.compile import compile_experiment
+    try:
+        _trusted_cache()
+        code = compile_experiment(experiment, jobs=jobs)
+    except ConfigError as exc:
+        _fail(exc)
+    raise typer.Exit(code)
+
+
 @app.command()
 def sweep(sweep_file: Path = typer.Argument(..., help="sweep YAML: a base experiment and a grid of overrides"),
           executor: str = typer.Option("process", "--executor", help="process | serial | dask"),

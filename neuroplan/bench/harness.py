@@ -175,7 +175,9 @@ class BenchIpopt:
 
     def __init__(self, P, res: dict):
         from ..solvers.ipopt import IpoptSolver
-        ref = IpoptSolver(P, res)
+        # the bench's IPOPT solves the single-shooting form (the problem CNO solves, the same
+        # variables and multipliers); the planner's default, the stage-wise form, is FATROP's
+        ref = IpoptSolver(P, {**res, "ipopt": {**res["ipopt"], "form": "single"}})
         self.n, self.n_g, self.n_h = P.n, P.n_g, P.n_h
         self.cold, self.lbg, self.ubg = ref.nlp, ref.lbg, ref.ubg
         # the planner's options and IPOPT_WARM_START, built now, not inside a timed solve;

@@ -79,10 +79,14 @@ READ_SECTIONS = ("geometry", "problem", "procedure", "neuro", "cno", "ipopt")
 
 def _check_run_config(resolved: dict, cfg_file: Path) -> None:
     """``ConfigError`` naming the first key that today's Procedure or solvers read and the run's
-    config.yaml lacks (a run folder made by another version of neuroplan)."""
+    config.yaml lacks (a run folder made by another version of neuroplan). The ``ipopt`` section
+    of a run that is not IPOPT's was not read by the run: its missing keys are taken from
+    today's defaults (:func:`_other_config`)."""
     from ..config import load_defaults
     defaults = load_defaults()
     for sec in READ_SECTIONS:
+        if sec == "ipopt" and resolved.get("run", {}).get("planner") != "ipopt":
+            continue
         have = resolved.get(sec)
         if not isinstance(have, dict):
             raise ConfigError(cfg_file, sec, "missing or not a mapping (a run folder made by another version?)")
@@ -92,8 +96,11 @@ def _check_run_config(resolved: dict, cfg_file: Path) -> None:
 
 
 def _other_config(resolved: dict, other: str) -> dict:
+    from ..config import load_defaults
     out = copy.deepcopy(resolved)
     out["run"]["planner"] = other
+    if other == "ipopt":  # keys the run did not read (an ndp run of an older version): today's defaults
+        out["ipopt"] = {**load_defaults()["ipopt"], **(out.get("ipopt") or {})}
     return out
 
 

@@ -61,7 +61,8 @@ def cache_dir() -> Path:
     """Where compiled problem functions are kept (NEUROPLAN_CACHE or ~/.cache/neuroplan).
 
     NEUROPLAN_COMPILE_LOG, if set, names a file to which every compilation (a cache miss)
-    appends a line: library, bytes of C, seconds of gcc."""
+    appends a line: library, bytes of C, wall seconds of gcc, CPU seconds of gcc (its units
+    compile in parallel: :func:`compile_jobs`)."""
     return Path(os.environ.get("NEUROPLAN_CACHE", Path.home() / ".cache" / "neuroplan"))
 
 
@@ -139,18 +140,44 @@ def _library(name: str, units: list[tuple[str, bytes, tuple[str, ...]]]) -> Path
     return so
 
 
+def compile_jobs() -> int:
+    """How many gcc processes compile one library's units at once: NEUROPLAN_COMPILE_JOBS, else
+    the cores this process may use."""
+    env = os.environ.get("NEUROPLAN_COMPILE_JOBS", "")
+    if env.strip().isdigit() and int(env) > 0:
+        return int(env)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def _compile_units(name: str, units: list[tuple[str, bytes, tuple[str, ...]]], so: Path) -> None:
-    """gcc: one object per unit, linked into ``so`` (written atomically)."""
+    """gcc: one object per unit (up to :func:`compile_jobs` at once), linked into ``so``
+    (written atomically); a line on stderr says what is compiled, how large, and that it
+    happens once per machine."""
+    import resource
+    from concurrent.futures import ThreadPoolExecutor
+
     t0 = time.perf_counter()
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    size = sum(len(u[1]) for u in units)
+    print(f"neuroplan: compiling {name} ({len(units)} functions, {size / 1e6:.1f} MB of C) into "
+          f"{cache_dir()}: once per machine, then cached", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        objs = []
-        for stem, src, flags in units:
+        def one(unit):
+            stem, src, flags = unit
             c = Path(tmp, f"{stem}.c")
             c.write_bytes(src)
             o = c.with_suffix(".o")
             subprocess.run(["gcc", *flags, "-fPIC", "-c", str(c), "-o", str(o)], check=True, capture_output=True,
                            timeout=1200)
-            objs.append(str(o))
+            return str(o)
+
+        # the largest units first, so that the last one to start is not the longest
+        order = sorted(units, key=lambda u: -len(u[1]))
+        with ThreadPoolExecutor(max_workers=min(compile_jobs(), len(units))) as pool:
+            objs = list(pool.map(one, order))
         out = Path(tmp, f"{name}.so")
         subprocess.run(["gcc", "-shared", *objs, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=600)
         part = so.with_suffix(f".so.part{os.getpid()}")
@@ -161,7 +188,9 @@ def _compile_units(name: str, units: list[tuple[str, bytes, tuple[str, ...]]], s
     if log:  # one line per compiled library: what a cold cache costs (README, Performance)
         try:
             with open(log, "a") as fh:
-                fh.write(f"{name}\t{sum(len(u[1]) for u in units)}\t{time.perf_counter() - t0:.2f}\n")
+                ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu = (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+                fh.write(f"{name}\t{size}\t{time.perf_counter() - t0:.2f}\t{cpu:.2f}\n")
         except OSError as exc:  # the library is built: a log that cannot be written only warns
             print(f"neuroplan: warning: NEUROPLAN_COMPILE_LOG {log}: {exc.strerror or exc}", file=sys.stderr)
 

@@ -29,11 +29,12 @@ points, and their KKT residuals, by the same single-shooting test as every other
 from __future__ import annotations
 
 import json
+import weakref
 
 import casadi as ca
 import numpy as np
 
-from .codegen import compiled_nlpsol
+from .codegen import FAST_FLAGS, compiled_nlpsol
 from .horizon import HorizonProblem, _rk4_and_samples
 
 
@@ -204,16 +205,30 @@ class StagewiseProblem:
         full[self.path_ss] = np.asarray(lam_c, float)[self.path_pos]
         return full[:P.n_g], full[P.n_g:]
 
-    def nlpsol(self, name: str, plugin: str, opts: dict) -> ca.Function:
-        """nlpsol of this form (compiled C where the problem's functions are), kept per name and options."""
-        key = (name, plugin, json.dumps(opts, sort_keys=True, default=str))
+    def nlpsol(self, name: str, plugin: str, opts: dict, flags: tuple[str, ...] = FAST_FLAGS) -> ca.Function:
+        """nlpsol of this form (compiled C with gcc ``flags`` where the problem's functions are),
+        kept per name, options and flags."""
+        key = (name, plugin, json.dumps(opts, sort_keys=True, default=str), flags)
         if key not in self._solvers:
             nlp = {"x": self.w_sym, "p": self.p_sym, "f": self.f_sym, "g": self.g_sym}
             if plugin == "fatrop":  # its structure detection needs to know the equalities
                 opts = {**opts, "equality": [bool(e) for e in ~self.is_ineq]}
-            self._solvers[key] = (compiled_nlpsol(name, plugin, nlp, opts, comments=False) if self.P.jit
+            self._solvers[key] = (compiled_nlpsol(name, plugin, nlp, opts, flags=flags, comments=False) if self.P.jit
                                   else ca.nlpsol(name, plugin, nlp, opts))
         return self._solvers[key]
+
+
+#: the stage-wise form of each HorizonProblem of this process (built once: its generated code,
+#: and the solvers it keeps per options), shared by the IPOPT and FATROP solvers of a problem
+_STAGEWISE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def stagewise(P: HorizonProblem) -> StagewiseProblem:
+    """The stage-wise form of ``P``, built once per problem object."""
+    sw = _STAGEWISE.get(P)
+    if sw is None:
+        sw = _STAGEWISE[P] = StagewiseProblem(P)
+    return sw
 
 
 #: FATROP's options (the stage structure detected from the Jacobian's sparsity; the caller adds
@@ -222,4 +237,4 @@ FATROP_OPTS = {"structure_detection": "auto", "print_time": False, "error_on_fai
                "fatrop.print_level": 0}
 
 
-__all__ = ["FATROP_OPTS", "StagewiseProblem"]
+__all__ = ["FATROP_OPTS", "StagewiseProblem", "stagewise"]

@@ -42,27 +42,13 @@ so a solve depends only on its inputs, the generator state and (where the budget
 from __future__ import annotations
 
 import time
-import weakref
 
 import numpy as np
 
 from ..problems import HorizonProblem
-from ..problems.stagewise import FATROP_OPTS, StagewiseProblem
+from ..problems.stagewise import FATROP_OPTS, stagewise
 from .base import SolveResult
 from .ipopt import best_candidate
-
-#: the stage-wise form of each HorizonProblem of this process (built once: its generated code,
-#: and the solvers it keeps per options)
-_STAGEWISE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def stagewise(P: HorizonProblem) -> StagewiseProblem:
-    """The stage-wise form of ``P``, built once per problem object."""
-    sw = _STAGEWISE.get(P)
-    if sw is None:
-        sw = _STAGEWISE[P] = StagewiseProblem(P)
-    return sw
-
 
 #: one FATROP iteration's cost in evaluations of (Hessian of the Lagrangian + Jacobian of the
 #: constraints), for the budget's iteration cap: measured on terrain quick (interpreted) ~2.6 ms per

@@ -1,11 +1,21 @@
 """Reference solver: IPOPT through CasADi (SPEC §4.5).
 
 The same horizon problems (4) and (5) as NDP, with the same discretisation and scaling
-(:class:`~neuroplan.problems.HorizonProblem`): one ``nlpsol('ipopt')`` is built per
-problem from its symbols ``x_sym``, ``p_sym``, ``f_sym`` and the constraints
-``vertcat(g_sym, h_sym)`` with bounds ``[-inf]*n_g + [0]*n_h <= . <= 0`` and
-``-1 <= x <= 1`` (the box Omega), and reused across receding-horizon steps (the current
-state, waypoint, cells and objective scale are parameters).
+(:class:`~neuroplan.problems.HorizonProblem`), in one of two forms (``ipopt.form``):
+
+* ``stagewise`` (the default): the multiple-shooting form FATROP solves
+  (:class:`~neuroplan.problems.stagewise.StagewiseProblem`): the states are variables and the
+  RK4 steps equalities, so every function IPOPT evaluates is a few stage functions mapped over
+  the horizon, and its generated C (a few MB) compiles in seconds to a minute;
+* ``single``: the single-shooting form NDP solves, ``x_sym``, ``p_sym``, ``f_sym`` and the
+  constraints ``vertcat(g_sym, h_sym)`` with bounds ``[-inf]*n_g + [0]*n_h <= . <= 0`` and
+  ``-1 <= x <= 1`` (the box Omega): its Hessian of the Lagrangian differentiates the whole
+  rollout, tens of MB of C per problem (minutes of gcc each).
+
+The two are the same problem: a stage-wise point maps to its inputs, judged by the same
+single-shooting test below. One ``nlpsol('ipopt')`` is built per problem and reused across
+receding-horizon steps (the current state, waypoint, cells and objective scale are parameters);
+a start ``x0`` of the stage-wise form is lifted with the states its inputs roll out to.
 
 :meth:`IpoptSolver.solve`:
 
@@ -33,6 +43,8 @@ import time
 import numpy as np
 
 from ..problems import HorizonProblem
+from ..problems.codegen import LARGE_FLAGS
+from ..problems.stagewise import stagewise
 from .base import SolveResult
 
 
@@ -56,22 +68,40 @@ class IpoptSolver:
             "ipopt.max_wall_time": self.budget_s,
             "error_on_fail": False,
         }
-        self.nlp = P.nlpsol("ipopt", opts)  # compiled C where the problem's functions are (problem.jit)
+        self.form = str(cfg["form"])
         # the inequalities aim at g <= -margin (neuro.margin, the same as the neurodynamic
         # models'), so that a returned point keeps SPEC's exact bounds at the nodes despite
         # IPOPT's own tolerances; equalities stay h = 0
-        margin = float(resolved["neuro"]["margin"])
+        self.margin = margin = float(resolved["neuro"]["margin"])
+        if self.form == "stagewise":
+            self.sw = stagewise(P)
+            # -O1, not -O3: half the gcc time (the ASV's 3 MB of C: 46 against 97 s of CPU), and IPOPT's
+            # own work dominates a solve (median 137 against 176 ms on 40 ASV bank problems, side by side
+            # on this loaded 2-core machine); the same numbers either way (-ffp-contract=off)
+            self.nlp = self.sw.nlpsol("ipopt_stagewise", "ipopt", opts, flags=LARGE_FLAGS)
+        else:
+            self.sw = None
+            self.nlp = P.nlpsol("ipopt", opts)  # compiled C where the problem's functions are (problem.jit)
         self.lbg = np.concatenate([np.full(self.n_g, -np.inf), np.zeros(self.n_h)])
         self.ubg = np.concatenate([np.full(self.n_g, -margin), np.zeros(self.n_h)])
         self.last_multipliers = None
 
     def _run(self, x0: np.ndarray, pvec: np.ndarray) -> tuple[np.ndarray, int, str]:
         """One IPOPT solve from x0: (x, iterations, return status)."""
-        sol = self.nlp(x0=x0, p=pvec, lbx=-1.0, ubx=1.0, lbg=self.lbg, ubg=self.ubg)
+        sw = self.sw
+        if sw is None:
+            sol = self.nlp(x0=x0, p=pvec, lbx=-1.0, ubx=1.0, lbg=self.lbg, ubg=self.ubg)
+        else:
+            sol = self.nlp(x0=sw.lift(x0, pvec), p=pvec, **sw.bounds(pvec, self.margin))
         st = self.nlp.stats()
-        x = np.clip(np.asarray(sol["x"].full(), float).ravel(), -1.0, 1.0)
+        w = np.asarray(sol["x"].full(), float).ravel()
         lg = np.asarray(sol["lam_g"].full(), float).ravel()
-        self.last_multipliers = (lg[:self.n_g], lg[self.n_g:])  # of g <= 0 and h = 0
+        if sw is None:
+            x = np.clip(w, -1.0, 1.0)
+            self.last_multipliers = (lg[:self.n_g], lg[self.n_g:])  # of g <= 0 and h = 0
+        else:
+            x = sw.inputs(w)
+            self.last_multipliers = sw.ss_multipliers(lg)
         return x, int(st.get("iter_count", 0)), str(st.get("return_status", ""))
 
     def solve(self, pvec: np.ndarray, warm: list[np.ndarray], rng: np.random.Generator,
