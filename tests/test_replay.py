@@ -42,10 +42,27 @@ def _solving_steps(run_dir: Path) -> pd.DataFrame:
     return st[st["phase"] != "hold"].reset_index(drop=True)
 
 
-def test_replay_against_its_own_solver_gives_the_runs_plans(runs):
+def _spy_budgets(monkeypatch, cls) -> list:
+    """The ``budget_s`` of every ``cls.solve`` call from now on (the test's monkeypatch)."""
+    seen, solve = [], cls.solve
+
+    def spy(self, pvec, warm, rng, budget_s, record=False):
+        seen.append(budget_s)
+        return solve(self, pvec, warm, rng, budget_s, record)
+    monkeypatch.setattr(cls, "solve", spy)
+    return seen
+
+
+def test_replay_against_its_own_solver_gives_the_runs_plans(runs, monkeypatch):
     # IPOPT is deterministic: the same problem and warm starts give the same plan, so a replay
     # of an IPOPT run against IPOPT must find, at every step, the run's objective and verdict
+    from neuroplan.solvers.ipopt import IpoptSolver
+    budgets = _spy_budgets(monkeypatch, IpoptSolver)
     rep = replay_run(runs["ipopt"], "ipopt")
+    # both IPOPTs (the run's and the other) solve on the run's budget, ipopt.budget_s, not on
+    # the Procedure's fallback of one control period (Tc)
+    run_budget = float(yaml.safe_load((runs["ipopt"] / "config.yaml").read_text())["ipopt"]["budget_s"])
+    assert budgets and set(budgets) == {run_budget}
     st = _solving_steps(runs["ipopt"])
     assert rep.reproduced
     assert tuple(rep.steps.columns) == STEP_COLUMNS and len(rep.steps) == len(st) > 3
@@ -69,6 +86,27 @@ def test_replay_of_an_ndp_run_reproduces_it_and_judges_ipopts_plans(runs):
     assert np.isfinite(gap[both.to_numpy()]).all() and np.isnan(gap[~both.to_numpy()]).all()
     # an accepted plan has passed the Procedure's own test: rejected ones name their reason
     assert (rep.steps.loc[~rep.steps["other_accepted"], "other_reason"].str.len() > 0).all()
+
+
+def test_a_replay_on_a_slower_machine_still_reproduces_the_run(runs, monkeypatch):
+    # the run's CNO solves on the run's wall-clock budget (cno.budget_s = 20 s, which its
+    # sub-second solves never reach) in the replay too: with every clock reading running 8x
+    # fast (a machine 8x slower, or a loaded one), the replay still executes the run. Before
+    # the replay gave the Procedure its solver's budget, the run's CNO got the Procedure's
+    # fallback, one control period (Tc = 0.5 s), and parted from the run on a loaded machine
+    import time
+    from neuroplan.solvers import NDPSolver
+    budgets = _spy_budgets(monkeypatch, NDPSolver)
+    real = time.perf_counter
+    t0 = real()
+    monkeypatch.setattr(time, "perf_counter", lambda: t0 + 8.0 * (real() - t0))
+    rep = replay_run(runs["ndp"], "ipopt")
+    monkeypatch.setattr(time, "perf_counter", real)
+    run_budget = float(yaml.safe_load((runs["ndp"] / "config.yaml").read_text())["cno"]["budget_s"])
+    assert rep.reproduced
+    assert budgets and set(budgets) == {run_budget}
+    np.testing.assert_array_equal(rep.steps["objective"].to_numpy(float),
+                                  _solving_steps(runs["ndp"])["objective"].to_numpy(float))
 
 
 def test_the_other_solver_leaves_the_runs_stream_alone(runs):

@@ -11,9 +11,9 @@ problems the replay posed). At every step that solves a problem, the other plann
 its own (so the run's stream is untouched), and its plan is put to Procedure 1's acceptance
 test at the same state. Nothing the other solver returns is executed. The other solver's
 settings are those of the run's config.yaml (its ``cno`` or ``ipopt`` section, resolved with
-the run). Both solvers stop on wall-clock budgets too: a step where the run's solver ran out
-of its budget (steps.csv ``timed_out``) depends on the machine's speed, and a replay through
-it may part from the run.
+the run). Both solvers stop on wall-clock budgets too, each on its own (the run's solver on
+the run's, as in the run): a step where the run's solver ran out of its budget (steps.csv
+``timed_out``) depends on the machine's speed, and a replay through it may part from the run.
 
 What this tells a user: whether a run's solver found worse plans than the alternative on
 the run's own problems, or as good ones and the runs parted for another reason (two local
@@ -137,6 +137,13 @@ def replay_run(run_dir: str | Path | Run, other: str | None = None) -> Replay:
         def __init__(self, prob):
             problems[prob.kind] = prob
             self.own, self.alt = own(prob), alt(prob)
+
+        @property
+        def budget_s(self):
+            # the Procedure's budget per solve is the run's solver's own (cno.budget_s,
+            # ipopt.budget_s), as in the run; without it the Procedure falls back on one control
+            # period (Tc), and the run's solver, cut short on a loaded machine, parts from the run
+            return self.own.budget_s  # AttributeError: the Procedure's fallback, as in the run
 
         def solve(self, pvec, warm, rng, budget_s, record=False):
             # the other solver first, on copies of the warm starts and with its own stream: the
