@@ -123,9 +123,12 @@ def _resolved_case(terrain: str, vehicle: str, start: int, planner: str = "ipopt
         d["starts"] = [[float(v) for v in pose]]
         t = terrain_from_dict(d, t.source)
         start = 0
+    # the bank's IPOPT runs solve the single-shooting form (the problem CNO solves), so that the
+    # bench's replica (BenchIpopt, single-shooting) gives their points and multipliers bit for bit
+    ov = {"ipopt.form": "single", **dict(overrides or {})}
     exp = Experiment(name="bench", terrains=(t,), terrain_refs=(terrain,),
                      vehicles=(load_vehicle(vehicle),), planners=(planner,), starts=(start,), seeds=(0,),
-                     output=Path("results"), overrides=dict(overrides or {}), source="<bench>")
+                     output=Path("results"), overrides=ov, source="<bench>")
     return resolve_case(exp, exp.terrains[0], exp.vehicles[0], planner, start, 0, None, load_defaults())
 
 
@@ -186,6 +189,10 @@ def record_run(resolved: dict) -> list[dict]:
         def __init__(self, prob):
             self.prob, self.solver = prob, inner(prob)
             self.replica = BenchIpopt(prob, resolved) if replicate else None
+
+        @property
+        def budget_s(self):  # the Procedure's budget is the planner's solver's, as in the run
+            return self.solver.budget_s
 
         def solve(self, pvec, warm, rng, budget_s, record=False):
             # the bench's own bookkeeping never reaches the Procedure: whatever fails in it
