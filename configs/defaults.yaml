@@ -26,11 +26,11 @@ problem:
   bound_tolerance: 1.0e-6
   # actuated velocities whose rates depend on the state (the ASV's surge and yaw rate) held this far inside
   # their bounds at the samples between the nodes (not at the nodes), so that they hold at the dense check's
-  # samples too (SPEC §3 rev. 2 "by a margin"; measured in problems/horizon.py and the README); still a
+  # samples too (SPEC §3 rev. 2 "by a margin"; measured in problems/horizon.py and docs/guide/design.md); still a
   # relaxation of SPEC's exact bounds between the nodes: unfinished work (0 needs the dense samples as rows)
   bound_margin: 1.0e-3
-  S: 5.0                       # input-rate weight of J, problem (4) (SPEC §3 rev. 2; README: the trade-off)
-  S_terminal: 5.0              # input-rate weight of problem (5) (SPEC: J's term only; README: the trade-off)
+  S: 5.0                       # input-rate weight of J, problem (4) (SPEC §3 rev. 2; docs/guide/design.md: the trade-off)
+  S_terminal: 5.0              # input-rate weight of problem (5) (SPEC: J's term only; docs/guide/design.md: the trade-off)
   rest_band: 1.5e-6            # (4e) one-sided for a velocity at rest on its bound (ASV surge): 0 <= u_K / s <= this (> 2 neuro.margin)
   # derivatives of the single-shooting problem: stages (one stage's functions mapped over the horizon and
   # the rollout's chain rule, generated code independent of K) | single (the whole rollout differentiated as
@@ -59,7 +59,7 @@ neuro:
   max_steps: 8                 # neuronal-time budget per run to equilibrium, in Euler steps (CNO then re-seeds; the best is polished)
   qp_iters: 50                 # semismooth-Newton passes of the metric projection per step (until its active set settles)
   projection: auto             # the Gauss-Newton projection's linear algebra: dense (a Cholesky factor per pass, O(K^3)) | stages (a Riccati recursion, O(K); only with metric gauss_newton and problem.derivatives stages, else dense) | auto
-  stages_from_K: 30            # auto: stages from this horizon length K on (README: the crossover measured)
+  stages_from_K: 30            # auto: stages from this horizon length K on (docs/guide/design.md: the crossover measured)
   max_halvings: 10             # step control: Euler step halvings before a model stays put
   nu_up: 4.0                   # Levenberg-Marquardt growth after a shortened step
   lm_initial: 0.01             # Levenberg-Marquardt weight at the start of a run (relative)
@@ -74,10 +74,10 @@ cno:
   c1: 1.496
   c2: 1.496
   feas_tol: 1.0e-6             # max scaled violation of a feasible point (SPEC §4.2)
-  polish_steps: 60             # final polish: Euler steps of the best model alone until its KKT residual <= neuro.tol (README: why 60)
+  polish_steps: 60             # final polish: Euler steps of the best model alone until its KKT residual <= neuro.tol (docs/guide/design.md: why 60)
   polish_metric: newton        # the polish's metric (newton: exact Hessian of the Lagrangian; see solvers/cno.py)
   polish_rho_max: 1.0e+8       # the polish settles the whole state (dual layer too); rho adapts up to this meanwhile
-  polish_candidates: 2         # polish the best model and up to this - 1 models of the last run with a lower objective (README: why)
+  polish_candidates: 2         # polish the best model and up to this - 1 models of the last run with a lower objective (docs/guide/design.md: why)
   polish_viol: 1.0e-3          # ... whose scaled violation is within this
   diversity_threshold: 0.05    # wavelet mutation below this mean distance to p_g
   mutation_prob: 0.2           # p_m
@@ -101,7 +101,7 @@ dsp:
   n: 9                         # n x n command grid
   accel_factor: 1.0            # nominal accelerations = factor x bound-derived accelerations
   rotate_within: 0.03          # m; in the terminal phase within this of p_d only turns in place are sampled
-  safe_stop: false             # keep only commands after which braking is collision-free (DWA's admissible velocities; README)
+  safe_stop: false             # keep only commands after which braking is collision-free (DWA's admissible velocities; docs/guide/design.md)
 ipopt:
   # the NLP IPOPT solves: stagewise (the multiple-shooting form FATROP solves, states as variables,
   # a few MB of generated C) | single (the single-shooting form NDP solves, tens of MB of C per problem)

@@ -123,11 +123,11 @@ class ProblemSettings:
         "are the goal: 0, which needs the dense samples as rows.")
     S: float = described(
         "-", "§3 rev. 2", "Input-rate weight s of problem (4): J gains h Σ_k ‖x_k − x_{k−1}‖²_S, S = s·I, x_{−1} the "
-        "normalised input executed last; the default is chosen by measurement (README: the trade-off of arrival "
+        "normalised input executed last; the default is chosen by measurement (docs/guide/design.md: the trade-off of arrival "
         "time against input total variation). DSP's cost leaves the term out.")
     S_terminal: float = described(
         "-", "§3 rev. 2", "Input-rate weight of the terminal problem (5), the term of S applied to (5) (SPEC names "
-        "it for J of (4) only; README: the trade-off).")
+        "it for J of (4) only; docs/guide/design.md: the trade-off).")
     between_bounds: str = described(
         "-", "§3 rev. 2", "Which velocities (4c) also bounds between the nodes, among those whose rate depends on the "
         "state (all of the ASV's; the UWV's wheel speeds, with params.d = 0, are affine in time within a sub-step "
@@ -195,7 +195,7 @@ class NeuroSettings:
         "stages (a Riccati recursion, O(K); only with metric gauss_newton and problem.derivatives stages, else "
         "dense) | auto (stages from horizon length stages_from_K on).")
     stages_from_K: int = described(
-        "sub-steps", "§4.1", "projection auto: the stage-wise projection from this horizon length K on (README: "
+        "sub-steps", "§4.1", "projection auto: the stage-wise projection from this horizon length K on (docs/guide/design.md: "
         "the crossover measured).")
     max_halvings: int = described(
         "-", "§4.1", "Step control: halvings of the Euler step (from 1, Armijo on the merit L_ρ) before a model keeps "
@@ -237,7 +237,7 @@ class CnoSettings:
         "for every solver's candidates (IPOPT, FATROP); also the Procedure's bound and rest tolerance (SPEC: 1e-6).")
     polish_steps: int = described(
         "Euler steps", "§4.1 rev. 2", "Final polish: Euler steps at most of the best model alone until its whole state "
-        "has settled, KKT residual ≤ neuro.tol (README: why 60); 0: no polish.")
+        "has settled, KKT residual ≤ neuro.tol (docs/guide/design.md: why 60); 0: no polish.")
     polish_metric: str = described(
         "-", "§4.1 rev. 2", "The polish's metric: newton (the exact Hessian of the Lagrangian) | gauss_newton | "
         "identity, as neuro.metric.")
@@ -245,7 +245,7 @@ class CnoSettings:
         "-", "§4.1 rev. 2", "The polish settles the whole state (the dual layer too); ρ adapts up to this meanwhile.")
     polish_candidates: int = described(
         "models", "§4.1 rev. 2", "Polish the best model and up to this − 1 models of the last run with a lower objective "
-        "whose violation is within polish_viol (README: why).")
+        "whose violation is within polish_viol (docs/guide/design.md: why).")
     polish_viol: float = described(
         "-", "§4.1 rev. 2", "The largest scaled violation of a model of the last run that may join the polish "
         "(polish_candidates).")
@@ -305,7 +305,7 @@ class DspSettings:
     safe_stop: bool = described(
         "-", "§4.4", "Keep only commands after which braking at the nominal accelerations is collision-free "
         "(DWA's admissible velocities, Fox, Burgard & Thrun 1997); off by default: SPEC's baseline has no such "
-        "test (README).")
+        "test (docs/guide/design.md).")
 
 
 @dataclass(frozen=True)

@@ -185,7 +185,7 @@ def _compile_units(name: str, units: list[tuple[str, bytes, tuple[str, ...]]], s
         os.chmod(part, 0o644)  # writable by its owner alone, whatever the umask (check_cache)
         os.replace(part, so)
     log = os.environ.get("NEUROPLAN_COMPILE_LOG")
-    if log:  # one line per compiled library: what a cold cache costs (README, Performance)
+    if log:  # one line per compiled library: what a cold cache costs (docs/guide/bench.md)
         try:
             with open(log, "a") as fh:
                 ru = resource.getrusage(resource.RUSAGE_CHILDREN)

@@ -30,7 +30,7 @@ with every constraint scaled to unit size:
   so a velocity that rides its bound at a node bulges above it within a neighbouring
   sub-step, before or after the node, where the dense check's 10 samples see it. Measured
   with CNO on the bank's 64 ASV problems (the 40 of the main set and the 24 hard ones;
-  README, "Velocity bounds at and between the nodes"): with the node rows exact, the
+  docs/guide/design.md, "Velocity bounds at and between the nodes"): with the node rows exact, the
   midpoint rows alone (between_samples = 2) let the surge overshoot by up to 5e-4 of its
   scale with a midpoint margin of 1e-4 and 4.2e-4 with 3e-4 (the peak lay between the
   midpoint and the next node, on d-asv-away1-k006), and the former design (a margin of 6e-4
