@@ -168,6 +168,7 @@ def tiny_bank():
     return bank.Bank([resolved], probs), rec
 
 
+@pytest.mark.slow  # the bench on a bank recorded from a closed-loop IPOPT run: make test-slow (CI runs it after make test)
 def test_bank_records_the_previous_solves_multipliers(tiny_bank):
     tb, rec = tiny_bank
     assert rec[0]["lam_g0"].size == 0  # the first step has no previous solve
@@ -223,6 +224,7 @@ def test_gvel_stages_follow_the_inputs():
         assert np.all(counts[:-1] == counts[0]) and counts[-1] <= counts[0]  # the last: (4e) may replace rows
 
 
+@pytest.mark.slow  # the bench on a bank recorded from a closed-loop IPOPT run: make test-slow (CI runs it after make test)
 def test_bank_roundtrip_is_exact(tiny_bank, tmp_path):
     tb, _ = tiny_bank
     path = tmp_path / "bank.npz"
@@ -235,6 +237,7 @@ def test_bank_roundtrip_is_exact(tiny_bank, tmp_path):
         assert np.array_equal(a.lam_g0, b.lam_g0) and np.array_equal(a.lam_x0, b.lam_x0)
 
 
+@pytest.mark.slow  # the bench on a bank recorded from a closed-loop IPOPT run: make test-slow (CI runs it after make test)
 def test_run_bank_judges_every_solver_alike(tiny_bank):
     tb, _ = tiny_bank
     df = harness.run_bank(tb, log=None)
@@ -269,6 +272,7 @@ def test_run_bank_judges_every_solver_alike(tiny_bank):
     assert P.objective(cold.x, bp.pvec) == pytest.approx(J[0], rel=1e-6)
 
 
+@pytest.mark.slow  # the bench on a bank recorded from a closed-loop IPOPT run: make test-slow (CI runs it after make test)
 def test_any_subset_of_solvers_runs_end_to_end(tiny_bank, tmp_path):
     """``neuroplan bench --solver ipopt_warm --solver slsqp_warm`` (it ended in a KeyError in
     goals()); the summary states the single tolerance and the gap; the hard set is reported
@@ -383,6 +387,7 @@ def test_recorded_problems_get_todays_bounds():
 
 
 
+@pytest.mark.slow  # the bench on a bank recorded from a closed-loop IPOPT run: make test-slow (CI runs it after make test)
 def test_a_bank_that_does_not_fit_todays_rows_is_found(tiny_bank):
     """Multipliers recorded for other constraint rows (a change of problem (4)'s rows that
     leaves the parameters alone) make the bank misfit: neuroplan bench records it again."""
@@ -401,6 +406,7 @@ def test_a_bank_that_does_not_fit_todays_rows_is_found(tiny_bank):
     assert "1 parameter vectors of another length" in harness.bank_misfit(bad)
 
 
+@pytest.mark.slow  # the bench on a bank recorded from a closed-loop IPOPT run: make test-slow (CI runs it after make test)
 def test_scaling_rows_for_cno_and_fatrop(tiny_bank):
     """The scaling study (issue 17): CNO against K (M = 10) and M (K = 20), fatrop_warm against K
     (M = 1) beside it, gaps against the best of CNO and the reference solves; the exponents fit."""

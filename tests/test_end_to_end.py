@@ -27,6 +27,7 @@ def quick_run(tmp_path_factory):
     return tmp, cfg, proc
 
 
+@pytest.mark.slow  # closed-loop runs: make test-slow (CI runs it after make test)
 def test_quick_runs_and_verifies(quick_run):
     tmp, cfg, proc = quick_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -42,6 +43,7 @@ def test_quick_runs_and_verifies(quick_run):
     assert "2 run(s) verified, 0 failed" in v.stdout
 
 
+@pytest.mark.slow  # closed-loop runs: make test-slow (CI runs it after make test)
 def test_same_seed_same_bytes(quick_run, tmp_path):
     import numpy as np  # noqa: F401
 
@@ -105,6 +107,7 @@ def test_terrain_command_draws(tmp_path):
     assert out.stat().st_size > 20_000
 
 
+@pytest.mark.slow  # closed-loop runs: make test-slow (CI runs it after make test)
 def test_run_notes_and_prunes_folders_of_other_settings(tmp_path):
     """A run folder left by other settings (older defaults) stays out of sight only with
     --prune; without it `run` says so on stderr and keeps it."""

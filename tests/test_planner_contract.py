@@ -59,6 +59,10 @@ from neuroplan.solvers import make_solver_factory
 from neuroplan.vehicles import Vehicle, make_vehicle
 from neuroplan.verify import VerifyResult, verify_run
 
+#: 16 closed-loop runs (3 planners x 2 vehicles, repeats, tiny budgets): make test-slow, which CI runs
+#: after make test
+pytestmark = pytest.mark.slow
+
 PLANNERS = ["ndp", "dsp", "ipopt"]
 VEHICLES = ["uwv", "asv"]
 #: planners that solve horizon problems within a wall-clock budget (dsp has none)

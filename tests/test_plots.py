@@ -98,6 +98,7 @@ def plotted(experiment):
     return exp_dir, plot_experiment(exp_dir)
 
 
+@pytest.mark.slow  # figures of 4 closed-loop DSP runs: make test-slow (CI runs it after make test)
 def test_plot_experiment_writes_ten_figures_and_table(plotted):
     exp_dir, written = plotted
     fig_dir = exp_dir / "figures"
@@ -129,6 +130,7 @@ def test_plot_experiment_writes_ten_figures_and_table(plotted):
             assert set(rows.Tc_s) == {cfg["horizon"]["Tc"]}
 
 
+@pytest.mark.slow  # figures of 4 closed-loop DSP runs: make test-slow (CI runs it after make test)
 def test_missing_runs_are_said_in_titles(experiment):
     _, dsp_only = experiment
     data = load_experiment_runs(dsp_only)
@@ -147,6 +149,7 @@ def test_missing_runs_are_said_in_titles(experiment):
         assert out.stat().st_size > 20_000
 
 
+@pytest.mark.slow  # figures of 4 closed-loop DSP runs: make test-slow (CI runs it after make test)
 def test_inputs_figure_draws_bounds_and_both_planners(experiment):
     exp_dir, _ = experiment
     data = load_experiment_runs(exp_dir)
@@ -170,6 +173,7 @@ def test_no_runs_is_an_error(tmp_path):
         plot_experiment(tmp_path / "missing")
 
 
+@pytest.mark.slow  # figures of 4 closed-loop DSP runs: make test-slow (CI runs it after make test)
 def test_table1_prefers_one_run_per_start(experiment):
     exp_dir, _ = experiment
     runs = load_experiment_runs(exp_dir).all_runs

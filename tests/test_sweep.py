@@ -65,6 +65,7 @@ def serial_sweep(tmp_path_factory):
     return folder, path, rc
 
 
+@pytest.mark.slow  # sweeps of closed-loop cases: make test-slow (CI runs it after make test)
 def test_sweep_layout(serial_sweep):
     folder, path, rc = serial_sweep
     out = _out(folder)
@@ -87,6 +88,7 @@ def test_sweep_layout(serial_sweep):
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
+@pytest.mark.slow  # sweeps of closed-loop cases: make test-slow (CI runs it after make test)
 def test_sweep_resumes_and_force_reruns(serial_sweep):
     folder, path, rc = serial_sweep
     out = _out(folder)
@@ -100,6 +102,7 @@ def test_sweep_resumes_and_force_reruns(serial_sweep):
     pd.testing.assert_frame_equal(_numbers(out), numbers)
 
 
+@pytest.mark.slow  # sweeps of closed-loop cases: make test-slow (CI runs it after make test)
 @pytest.mark.parametrize("executor,options", [("process", {"jobs": 2}), ("dask", {"dask_local": 2})])
 def test_executors_agree(serial_sweep, tmp_path, executor, options):
     if executor == "dask":
@@ -120,6 +123,7 @@ def _dead_pid() -> int:
     return p.pid
 
 
+@pytest.mark.slow  # sweeps of closed-loop cases: make test-slow (CI runs it after make test)
 def test_sigkill_mid_sweep_then_resume(tmp_path):
     grid = {"dsp.n": [5, 7], "seeds": [0, 1, 2, 3]}
     killed_dir, clean_dir = tmp_path / "killed", tmp_path / "clean"

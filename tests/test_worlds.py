@@ -421,6 +421,7 @@ def smoke_sweep(tmp_path_factory):
     return out, worlds, gone.name
 
 
+@pytest.mark.slow  # a sweep of 6 closed-loop cases: make test-slow (CI runs it after make test)
 def test_summary_of_a_smoke_sweep(smoke_sweep):
     from neuroplan.plots.worlds import PLANNERS_CSV, REASONS, RUN_COLUMNS, RUNS_CSV, SUMMARY_DIR
 
