@@ -236,12 +236,7 @@ def test_terrain_command_validates_out(tmp_path):
 
 def test_terrain_command_writes_png_and_table(tmp_path, capsys):
     from neuroplan.plots.terrains import terrain_command
-    from neuroplan.vehicles import make_vehicle
 
-    try:
-        make_vehicle(load_vehicle("uwv"))
-    except TypeError as exc:  # the dynamics models are another module's job
-        pytest.skip(f"vehicle models not instantiable yet: {exc}")
     out = tmp_path / "a.png"
     assert terrain_command("a", "uwv", out) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
