@@ -16,16 +16,16 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 # The suite in one process per core (pytest-xdist), each test file whole in one worker (its
-# module fixtures built once): 7.2 min against 12.0 min serially on this 2-core machine, slowed.
+# module fixtures built once), the tests not marked slow: under 10 min on this 2-core machine.
 test: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile -m "not slow"
 
-# Everything, the slow modules too (the conformance battery on every built-in, the example plugin
-# installed and run, SIGKILL of sweeps, fatrop runs): about 14 min on this 2-core machine.
+# Everything, the slow tests too (closed-loop runs, sweeps, the bench, the conformance battery on
+# every built-in, the example plugin installed and run, SIGKILL of sweeps, fatrop runs).
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
-# The slow modules alone (CI runs them after make test).
+# The slow tests alone (marked slow; CI runs them after make test).
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile -m slow
 

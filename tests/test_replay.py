@@ -95,6 +95,7 @@ def test_a_replay_on_a_slower_machine_still_reproduces_the_run(runs, monkeypatch
     # the replay gave the Procedure its solver's budget, the run's CNO got the Procedure's
     # fallback, one control period (Tc = 0.5 s), and parted from the run on a loaded machine
     import time
+
     from neuroplan.solvers import NDPSolver
     budgets = _spy_budgets(monkeypatch, NDPSolver)
     real = time.perf_counter

@@ -16,8 +16,10 @@ test classes a plugin's test suite subclasses::
 from .battery import (
     BUDGET_MULTIPLE,
     BUDGET_SLACK_S,
+    WAIT_MULTIPLE,
     BatteryFailure,
     HorizonCase,
+    Took,
     check_planner_budget,
     check_planner_degenerate,
     check_planner_deterministic,
@@ -32,6 +34,7 @@ from .battery import (
     check_vehicle_inverse,
     check_vehicle_rk4,
     horizon_cases,
+    over_budget,
     planner_run,
     tiny_case,
     wall_case,
