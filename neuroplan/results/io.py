@@ -32,7 +32,6 @@ no solve time, no objective); fallbacks are counted in the first two phases.
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import os
@@ -55,6 +54,8 @@ from ..config.files import (  # atomic writes live in config/ (re-exported)
     atomic_write_bytes,
     atomic_write_text,
 )
+from .npz import npz_bytes  # a leaf plans.py shares (re-exported)
+from .plans import PLANS_FILE, plans_bytes
 
 COMPLETE_MARKER = "COMPLETE"
 CONFIG_FILE = "config.yaml"
@@ -181,19 +182,6 @@ def _check_frames(config: dict, trajectory: pd.DataFrame, steps: pd.DataFrame) -
         raise ValueError(f"steps columns must start with {','.join(STEPS_COLUMNS)}, got {','.join(map(str, steps.columns))}")
 
 
-def npz_bytes(arrays: dict[str, np.ndarray], what: str) -> bytes:
-    """``np.savez_compressed`` bytes of ``arrays``, refusing object arrays (no pickles)."""
-    out = {}
-    for k, v in (arrays or {}).items():
-        a = np.asarray(v)
-        if a.dtype == object:
-            raise ValueError(f"{what}[{k!r}] has dtype object (would need pickles)")
-        out[str(k)] = a
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **out)
-    return buf.getvalue()
-
-
 def _neurons_bytes(neurons: dict[str, np.ndarray]) -> bytes:
     return npz_bytes(neurons, "neurons")
 
@@ -227,7 +215,6 @@ def write_run_folder(run_dir: str | os.PathLike, config: dict, trajectory: pd.Da
         atomic_write_text(tmp / STEPS_FILE, steps.to_csv(index=False, float_format=format_float))
         atomic_write_bytes(tmp / NEURONS_FILE, _neurons_bytes(neurons))
         if plans is not None:
-            from .plans import PLANS_FILE, plans_bytes
             atomic_write_bytes(tmp / PLANS_FILE, plans_bytes(plans))
         if plant:
             atomic_write_bytes(tmp / PLANT_FILE, npz_bytes(plant, "plant"))

@@ -53,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ConfigError
+from .npz import npz_bytes
 
 PLANS_FILE = "plans.npz"
 #: per-step keys that must share the step axis
@@ -64,7 +65,6 @@ REQUIRED_KEYS = STEP_KEYS + ("planner", "state_names", "input_names", "h", "Tc",
 
 def plans_bytes(plans: dict[str, np.ndarray]) -> bytes:
     """plans.npz's bytes (compressed, no object arrays)."""
-    from .io import npz_bytes
     return npz_bytes(plans, "plans")
 
 
