@@ -33,7 +33,7 @@ import numba as nb
 import numpy as np
 
 from .codegen import FAST_FLAGS, compiled
-from .horizon import _rk4_and_samples, buffered_call
+from .primitives import _rk4_and_samples, buffered_call
 
 #: gcc flags of the stage Hessians (see StageDerivatives)
 HESSIAN_FLAGS = ("-O0", "-ffp-contract=off")
