@@ -7,7 +7,7 @@ previous step's solve, shifted like the inputs (``lam_g0``, ``lam_x0``; empty wh
 are none). How they are recorded, without touching the planners: the run is the IPOPT
 planner's (``solvers.ipopt.IpoptSolver`` decides every step, so the bank does not depend on
 the bench); after each step the recorder solves the same NLP once more from the same
-primary start through :class:`neuroplan.bench.harness.BenchIpopt` (the planner's own NLP
+primary start through :class:`neuroplan.bench.ipopt.BenchIpopt` (the planner's own NLP
 object and bounds, so the same point, bit for bit), which also returns IPOPT's
 multipliers ``lam_g`` (of g <= 0 and h = 0) and ``lam_x`` (of the box). They are kept for
 the next step only if that point is the one the Procedure went on with: the next step's
@@ -177,7 +177,7 @@ def record_run(resolved: dict) -> list[dict]:
     from ..config import case_seed
     from ..planners.procedure import run_procedure
     from ..solvers import make_solver_factory
-    from .harness import BenchIpopt
+    from .ipopt import BenchIpopt
 
     inner = make_solver_factory(resolved)
     rec: list[dict] = []
