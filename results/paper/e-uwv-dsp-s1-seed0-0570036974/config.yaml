@@ -65,7 +65,7 @@ procedure: {kappa: 0.1, kappa_terminal: 0.01, terminal_reach: 0.01, align_within
   hold_at_goal: true, success_pos: 0.05, success_psi: 0.1, rest_frac: 0.01, dense_samples: 10,
   record_solves: 3}
 dsp: {n: 9, accel_factor: 1.0, rotate_within: 0.03, safe_stop: false}
-ipopt: {multistart: 0, max_iter: 300, tol: 1.0e-08, budget_s: 20.0}
+ipopt: {form: stagewise, multistart: 0, max_iter: 300, tol: 1.0e-08, budget_s: 20.0}
 fatrop: {multistart: 0, max_iter: 300, tol: 1.0e-08, budget_s: 20.0}
 versions: {python: 3.11.7, numpy: 2.4.6, scipy: 1.17.1, casadi: 3.8.2, shapely: 2.2.0,
-  pandas: 3.1.2, neuroplan: 0.1.0, git_commit: 9b1979397c094a61d7aa9c682f76112a55ec477c}
+  pandas: 3.1.2, neuroplan: 0.1.0, git_commit: 102c9a8a4dabb4f12abe28f0e2e70c0f25715df2}
