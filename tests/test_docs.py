@@ -22,6 +22,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 QUICKSTART_MARK = "<!-- quickstart -->"
 
@@ -173,6 +175,7 @@ def test_readme_is_short():
     assert len((ROOT / "README.md").read_text().splitlines()) <= 200
 
 
+@pytest.mark.slow  # two closed-loop runs, compiled (about a minute): make test-slow, which CI runs
 def test_quickstart_runs_as_written(tmp_path):
     block = quickstart_block()
     page = re.search(r"^# open (\S+report\.html)", block, flags=re.M).group(1)
