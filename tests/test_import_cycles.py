@@ -141,6 +141,14 @@ def test_no_cycle_through_the_untangled_modules():
         " -> ".join(a_cycle(g, c)) + f" (component of {len(c)}: {', '.join(c)})" for c in bad)
 
 
+def test_no_import_cycle_anywhere_in_the_package():
+    """The last circle, experiments/driver <-> experiments/sweep (through clean_stale_temp), is
+    broken by the leaf experiments/tempfiles.py: no module of neuroplan is on a cycle."""
+    g = import_graph()
+    found = cycles(g)
+    assert not found, "import cycles: " + "; ".join(" -> ".join(a_cycle(g, c)) for c in found)
+
+
 if __name__ == "__main__":  # lists every circle the package still has
     G = import_graph()
     for comp in cycles(G):

@@ -452,7 +452,7 @@ def run_experiment(path, jobs: int | None = None, force: bool = False, quiet: bo
     unreachable = {} if len(exp.terrains) > 1 else None
     cases = expand_cases(exp, unreachable=unreachable)
     out = check_output(exp)
-    from .sweep import clean_stale_temp
+    from .tempfiles import clean_stale_temp
     clean_stale_temp(out)  # the temp folders of a killed run's workers
     run = execute_cases(cases, out, executor, jobs, force=force, quiet=quiet, label=exp.name, unreachable=unreachable)
     stale = stale_run_dirs(out, cases)

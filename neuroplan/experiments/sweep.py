@@ -59,7 +59,6 @@ import math
 import os
 import re
 import reprlib
-import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,6 +75,7 @@ from ..config import (
     resolve_case,
     run_id,
 )
+from .tempfiles import clean_stale_temp  # noqa: F401  (re-exported: sweep.clean_stale_temp)
 
 #: keys of a sweep YAML
 SWEEP_KEYS = ("base", "grid", "experiment", "description")
@@ -264,51 +264,6 @@ def sweep_cases(s: Sweep, unreachable: dict | None = None) -> list[tuple[dict, d
     if unreachable is not None:
         unreachable.update(found)
     return pairs
-
-
-# ----------------------------------------------------------------------------- temp entries
-_TEMP = re.compile(r"^\..+\.(?:tmp|old)-(\d+)(?:-\d+)?$|^\.write-test-(\d+)$")
-
-
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
-    try:  # a zombie has finished writing for good
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return True
-
-
-def clean_stale_temp(folder: str | os.PathLike) -> list[Path]:
-    """Remove hidden temp entries (``.name.tmp-PID[-TID]``, ``.name.old-PID``,
-    ``.write-test-PID``) in ``folder`` whose writer process no longer exists; returns them."""
-    folder = Path(folder)
-    removed = []
-    try:
-        entries = list(folder.iterdir())
-    except OSError:
-        return removed
-    for p in entries:
-        m = _TEMP.match(p.name)
-        if m is None or _pid_alive(int(m.group(1) or m.group(2))):
-            continue
-        try:
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p)
-            else:
-                p.unlink()
-            removed.append(p)
-        except FileNotFoundError:
-            pass
-        except OSError as exc:
-            print(f"neuroplan: warning: cannot remove {p}: {exc.strerror or exc}", file=sys.stderr)
-    return removed
 
 
 # ----------------------------------------------------------------------------- aggregation
