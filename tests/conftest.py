@@ -5,7 +5,7 @@ compiling them to C costs minutes on a fresh machine, and the compiled path has 
 test (tests/test_problems.py::test_compiled_functions_agree).
 
 ``recorded_bank``: the committed bank of recorded horizon problems for the tests that solve
-real problems (test_neuro_bank, test_stagewise, test_structured, test_stageqp).
+real problems (test_neuro_bank, test_multiple_shooting, test_shooting_derivatives, test_stageqp).
 """
 
 import os

@@ -21,7 +21,7 @@ ROOT = Path(neuroplan.__file__).resolve().parent
 #: the three two-file circles of issue #39 item 6, broken by leaf modules
 UNTANGLED = (
     "neuroplan.bench.bank", "neuroplan.bench.harness",
-    "neuroplan.problems.horizon", "neuroplan.problems.structured",
+    "neuroplan.problems.horizon", "neuroplan.problems.shooting_derivatives",
     "neuroplan.results.io", "neuroplan.results.plans",
 )
 

@@ -1,6 +1,6 @@
 """The metric projection in stage form (neuroplan/solvers/stageqp.py, issue 17) against the dense
 kernel it replaces for long horizons (neuroplan/solvers/kernels.py): on random stage data, whose
-dense Jacobians come from the same chain rule the problems use (problems/structured.py), the
+dense Jacobians come from the same chain rule the problems use (problems/shooting_derivatives.py), the
 same minimiser, value and settled sets; and on a real recorded problem, CNO returns the same
 point with either projection."""
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from neuroplan.problems.structured import _project, _sensitivities
+from neuroplan.problems.shooting_derivatives import _project, _sensitivities
 from neuroplan.solvers import kernels, stageqp
 
 

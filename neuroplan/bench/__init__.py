@@ -136,7 +136,7 @@ def fairness_note(df: pd.DataFrame, bank_problems: list) -> str:
                  "there is no previous solve to take them from and it starts primal-only.")
     if {"fatrop_warm", "fatrop_multi10"} & set(df["solver"]):
         text += (" FATROP solves the stage-wise (multiple-shooting) form of the same problem "
-                 "(neuroplan/problems/stagewise.py: the same rows and residuals, the states as variables, the RK4 "
+                 "(neuroplan/problems/multiple_shooting.py: the same rows and residuals, the states as variables, the RK4 "
                  "steps as equalities; its stage structure detected by CasADi), with IPOPT's tolerance and iteration "
                  "limit; it starts from the states the warm start's inputs roll out (primal only: CasADi's FATROP "
                  "interface takes no multipliers), fatrop_multi10 from 10 random inputs like ipopt_multi10, and its "

@@ -175,7 +175,7 @@ def solve_slsqp(P, res, cache, pvec, warm, rng, maxiter: int = 200, duals=None) 
 
 
 class BenchFatrop:
-    """FATROP on the stage-wise form (:class:`~neuroplan.problems.stagewise.StagewiseProblem`)
+    """FATROP on the stage-wise form (:class:`~neuroplan.problems.multiple_shooting.StagewiseProblem`)
     of one HorizonProblem, the planner ``fatrop``'s :class:`~neuroplan.solvers.fatrop.FatropNLP`:
     started from the states that the inputs x0 roll out (primal only: CasADi's FATROP
     interface takes no multipliers), with IPOPT's options where FATROP has them (``ipopt.tol``,

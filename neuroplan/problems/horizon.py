@@ -72,7 +72,7 @@ across receding-horizon steps; the current state, the waypoint, the free-space c
 objective scale are parameters. Derivatives are exact (algorithmic differentiation);
 nothing here uses finite differences. ``problem.derivatives`` chooses how they are evaluated:
 ``stages`` (default) from one stage's functions and the rollout's chain rule
-(:mod:`neuroplan.problems.structured`, generated code independent of K), ``single`` from the
+(:mod:`neuroplan.problems.shooting_derivatives`, generated code independent of K), ``single`` from the
 whole rollout differentiated as one expression (built on first use); the same numbers to 1e-12. Batches: ``map(M)`` evaluates M candidates in one
 call; numpy arrays are (M, n) with candidates along axis 0.
 
@@ -184,7 +184,7 @@ class HorizonProblem:
 
     def _setup(self) -> None:
         """The constants of the problem's rows and residuals (shared by the single-shooting
-        functions here and the stage-wise form of :mod:`neuroplan.problems.stagewise`)."""
+        functions here and the stage-wise form of :mod:`neuroplan.problems.multiple_shooting`)."""
         V, c = self.vehicle, self.cfg
         self.h = V.h
         self.bm, self.btol = float(c["bound_margin"]), float(c["bound_tolerance"])
@@ -423,7 +423,7 @@ class HorizonProblem:
             self.f_fgh = compiled(self.f_fgh, FAST_FLAGS)
             self.f_rollout = compiled(self.f_rollout, FAST_FLAGS, comments=False)
         # the derivatives (problem.derivatives): 'stages' assembles them from one stage's functions
-        # (neuroplan/problems/structured.py, generated code independent of K); 'single' differentiates
+        # (neuroplan/problems/shooting_derivatives.py, generated code independent of K); 'single' differentiates
         # the whole rollout as one expression (C growing like K^2: K = 20, 4 MB of derivatives and
         # 9.5 MB of Hessian for the UWV; K = 80, 154 MB), built on first use
         mode = str(self.cfg.get("derivatives", "stages"))
@@ -462,9 +462,9 @@ class HorizonProblem:
         self._single = {"derivs": f_derivs, "hess": f_hess, "hess_compiled": not self.jit}
 
     def stagewise_derivatives(self):
-        """The :class:`~neuroplan.problems.structured.StageDerivatives` of this problem (built once)."""
+        """The :class:`~neuroplan.problems.shooting_derivatives.StageDerivatives` of this problem (built once)."""
         if self._stagewise is None:
-            from .structured import StageDerivatives
+            from .shooting_derivatives import StageDerivatives
             self._stagewise = StageDerivatives(self)
         return self._stagewise
 

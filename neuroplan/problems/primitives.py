@@ -1,7 +1,7 @@
 """The RK4 step with its interior samples, and the buffered call of mapped CasADi functions.
 
 A leaf module: :mod:`neuroplan.problems.horizon` (the horizon problems) and
-:mod:`neuroplan.problems.structured` (their stage-wise derivatives) both use these and it
+:mod:`neuroplan.problems.shooting_derivatives` (their stage-wise derivatives) both use these and it
 imports neither, so the two form no import circle (issue #39). ``neuroplan.problems.horizon``
 re-exports both names.
 """

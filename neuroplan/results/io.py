@@ -49,7 +49,7 @@ import shapely
 import yaml
 
 from ..config import ConfigError, source_checkout
-from ..config.files import (  # atomic writes live in config/ (re-exported)
+from ..config.atomic import (  # atomic writes live in config/ (re-exported)
     _fsync_dir,
     atomic_write_bytes,
     atomic_write_text,
@@ -195,7 +195,7 @@ def write_run_folder(run_dir: str | os.PathLike, config: dict, trajectory: pd.Da
     written last, then renamed into place.  An existing ``run_dir`` is first renamed away to
     ``.<name>.old-<pid>`` and deleted after the new folder is in place.  On any error the temp
     folder is removed and an existing run folder is left untouched.  ``plans`` (the planner's
-    :class:`~neuroplan.planners.plans.PlanRecorder` arrays) is written as ``plans.npz`` when given,
+    :class:`~neuroplan.sim.recorder.PlanRecorder` arrays) is written as ``plans.npz`` when given,
     ``plant`` (the disturbance realisation, :mod:`neuroplan.sim.plant`) as ``plant.npz``.
     """
     run_dir = Path(run_dir)

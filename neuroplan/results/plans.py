@@ -40,7 +40,7 @@ backup is the extended backup (tau^, z^) of SPEC §4.3. DSP has no backup: its p
 chosen kinematic rollout; when no rollout is admissible it has no plan, and its "backup"
 is the braking profile it executes instead (kinematic rollout as well).
 
-The planners record it (:class:`neuroplan.planners.plans.PlanRecorder`); this module
+The planners record it (:class:`neuroplan.sim.recorder.PlanRecorder`); this module
 writes and reads it. Recording reads the planner's arrays and never feeds anything back:
 trajectory.csv and steps.csv are the same with or without it.
 """

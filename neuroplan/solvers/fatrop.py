@@ -2,7 +2,7 @@
 by CasADi's FATROP (SPEC §4.5, revision 3), warm started from the shifted previous plan.
 
 :class:`FatropNLP` is one FATROP solver of a problem's stage-wise form
-(:class:`~neuroplan.problems.stagewise.StagewiseProblem`): started from the inputs x0 and the
+(:class:`~neuroplan.problems.multiple_shooting.StagewiseProblem`): started from the inputs x0 and the
 states they roll out from z(t) (CasADi's FATROP interface takes no multipliers), the
 inequalities aimed at g <= -margin like IPOPT's and CNO's, the problem's functions compiled like
 every solver's (``problem.jit``). It returns the single-shooting inputs and the path rows'
@@ -46,7 +46,7 @@ import time
 import numpy as np
 
 from ..problems import HorizonProblem
-from ..problems.stagewise import FATROP_OPTS, stagewise
+from ..problems.multiple_shooting import FATROP_OPTS, stagewise
 from .base import SolveResult
 from .ipopt import best_candidate
 

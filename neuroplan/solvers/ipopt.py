@@ -4,7 +4,7 @@ The same horizon problems (4) and (5) as NDP, with the same discretisation and s
 (:class:`~neuroplan.problems.HorizonProblem`), in one of two forms (``ipopt.form``):
 
 * ``stagewise`` (the default): the multiple-shooting form FATROP solves
-  (:class:`~neuroplan.problems.stagewise.StagewiseProblem`): the states are variables and the
+  (:class:`~neuroplan.problems.multiple_shooting.StagewiseProblem`): the states are variables and the
   RK4 steps equalities, so every function IPOPT evaluates is a few stage functions mapped over
   the horizon, and its generated C (a few MB) compiles in seconds to a minute;
 * ``single``: the single-shooting form NDP solves, ``x_sym``, ``p_sym``, ``f_sym`` and the
@@ -44,7 +44,7 @@ import numpy as np
 
 from ..problems import HorizonProblem
 from ..problems.codegen import LARGE_FLAGS
-from ..problems.stagewise import stagewise
+from ..problems.multiple_shooting import stagewise
 from .base import SolveResult
 
 

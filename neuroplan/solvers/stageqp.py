@@ -9,7 +9,7 @@ with dense matrices: B + rho J_A^T J_A is formed and a Cholesky factor of its fr
 per pass, O(n^3) = O(K^3) with n = m K inputs. Single shooting makes those matrices dense, but
 they are products of a chain: every row of J_r, J_g, J_h is a row Jy of one stage k in that
 stage's variables y_k = (z_k, x_k, x_{k-1}) times Y_k = dy_k/dx, and the state's sensitivity
-follows dz_{k+1} = A_k dz_k + B_k dx_k (:mod:`neuroplan.problems.structured`). So the same
+follows dz_{k+1} = A_k dz_k + B_k dx_k (:mod:`neuroplan.problems.shooting_derivatives`). So the same
 projection can be solved without them:
 
 * a product J d (every row's value for an input step d) is a forward sweep of the linearised
@@ -34,7 +34,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..problems.structured import _adjoint, _forward, forward_rows, row_groups
+from ..problems.shooting_derivatives import _adjoint, _forward, forward_rows, row_groups
 from .kernels import (
     bound_sets,
     chol_factor,

@@ -102,7 +102,7 @@ from ..config import (
     read_yaml,
     terrain_from_dict,
 )
-from ..config.files import atomic_write_text
+from ..config.atomic import atomic_write_text
 from ..config.maps import polygonise
 from .geometry import inflation_radius
 from .gridpath import Route, grid_shape, plan_routes

@@ -13,7 +13,7 @@ import pytest
 from neuroplan.bench import harness as H
 from neuroplan.config import vehicle_from_resolved
 from neuroplan.problems.codegen import _source
-from neuroplan.problems.structured import adjoint_rows, forward_rows, row_groups
+from neuroplan.problems.shooting_derivatives import adjoint_rows, forward_rows, row_groups
 from neuroplan.vehicles import make_vehicle
 
 CASES = ["a-uwv-s0-k000", "a-uwv-s0-k054", "d-asv-s1-k004", "d-asv-s1-k026"]

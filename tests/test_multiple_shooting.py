@@ -14,7 +14,7 @@ from neuroplan.bench import bank as B
 from neuroplan.bench import harness as H
 from neuroplan.config import vehicle_from_resolved
 from neuroplan.problems.codegen import _source
-from neuroplan.problems.stagewise import FATROP_OPTS, StagewiseProblem
+from neuroplan.problems.multiple_shooting import FATROP_OPTS, StagewiseProblem
 from neuroplan.vehicles import make_vehicle
 
 #: per vehicle a navigation problem (a first step: the vehicle at rest) and a terminal one

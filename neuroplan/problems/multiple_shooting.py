@@ -1,4 +1,4 @@
-"""The stage-wise (multiple-shooting) form of the horizon problems (4) and (5), for FATROP.
+"""The stage-wise (multiple-shooting) form of problems (4) and (5): FATROP's and the IPOPT planner's.
 
 The same problem as :class:`~neuroplan.problems.horizon.HorizonProblem` (the same rows, residuals,
 weights, RK4 sub-steps and parameter vector: the rows and residuals come from that class's own

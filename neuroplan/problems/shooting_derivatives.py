@@ -22,7 +22,7 @@ call each, and the chain rule of the rollout, written out in numpy:
   (exact: nothing is dropped, unlike a Gauss-Newton product).
 
 The numbers are those of the single-shooting expressions to rounding
-(``tests/test_structured.py`` compares both on recorded problems). The generated C holds one stage
+(``tests/test_shooting_derivatives.py`` compares both on recorded problems). The generated C holds one stage
 of each kind, so it does not grow with K, and compiles in seconds.
 """
 
