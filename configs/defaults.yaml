@@ -34,7 +34,7 @@ problem:
   rest_band: 1.5e-6            # (4e) one-sided for a velocity at rest on its bound (ASV surge): 0 <= u_K / s <= this (> 2 neuro.margin)
   # derivatives of the single-shooting problem: stages (one stage's functions mapped over the horizon and
   # the rollout's chain rule, generated code independent of K) | single (the whole rollout differentiated as
-  # one expression, C growing like K^2); the same numbers to rounding (problems/structured.py)
+  # one expression, C growing like K^2); the same numbers to rounding (problems/shooting_derivatives.py)
   derivatives: stages
   # (4c) between the nodes, for the velocities whose rate depends on the state (the ASV's; the UWV's wheel
   # speeds, with params.d = 0, are affine in time within a sub-step): none | unactuated | all, at
