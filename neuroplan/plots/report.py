@@ -275,7 +275,8 @@ def _animations_section(exp_dir: Path, anims: dict[str, str]) -> str:
     parts.append("<div class='anims'>")
     for rid, rel in anims.items():
         media = (f"<video src='{_e(rel)}' controls loop muted></video>" if rel.endswith(".mp4")
-                 else f"<img src='{_e(rel)}' alt='animation of {_e(rid)}'>")
+                 else f"<img src='{_e(rel)}' alt='animation of {_e(rid)} (if it does not show: animations are not "
+                      f"committed; neuroplan animate RUN_DIR, or make reproduce for the paper, writes it)'>")
         parts.append(f"<figure id='anim-{_e(rid)}'>{media}<figcaption>{_e(rid)}</figcaption></figure>")
     parts.append("</div>")
     return "".join(parts)
