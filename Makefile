@@ -46,7 +46,7 @@ terrains: $(STAMP)
 	@echo "terrain figures in results/terrains/"
 
 # The main job: the paper's experiment (configs/paper.yaml) recomputed on all cores (about
-# 4 min on 2 cores), every run verified (DSP's bound violations and missed goals are results,
+# 7 min on 2 cores, loaded), every run verified (DSP's bound violations and missed goals are results,
 # reported; a crash, a missing case or a failed check stops it), then Figs. 1-10 and Table I
 # redrawn from the saved run folders, two runs animated and the HTML report written.
 reproduce: $(STAMP)
@@ -84,16 +84,16 @@ bench-quick: $(STAMP)
 worlds: $(STAMP)
 	$(BIN)/neuroplan worlds --n 100 --seed 1 --out terrains/worlds --force
 
-# ... and NDP, IPOPT and DSP on them for both vehicles (configs/worlds-sweep.yaml, 600 cases:
+# ... and NDP, IPOPT, FATROP and DSP on them for both vehicles (configs/worlds-sweep.yaml, 800 cases:
 # hours on 2 cores; resumable, run it again to continue), then the summary in
 # results/worlds-sweep/worlds-summary/. WORLDS_EXECUTOR=dask runs it on a local Dask cluster.
-# Measured: 22.8 min on this 2-core machine with the compiled functions cached (46.5 min before the
-# compiled step and the hold at the goal).
+# Measured (600 cases, before FATROP joined): 22.8 min on this 2-core machine with the compiled
+# functions cached.
 WORLDS_EXECUTOR ?= process
 worlds-sweep: $(STAMP)
 	$(BIN)/neuroplan sweep configs/worlds-sweep.yaml --executor $(WORLDS_EXECUTOR) $(if $(filter dask,$(WORLDS_EXECUTOR)),--dask-local 2,)
 	$(BIN)/neuroplan worlds-summary results/worlds-sweep
-	$(BIN)/neuroplan verify results/worlds-sweep/*-ndp-* results/worlds-sweep/*-ipopt-* > results/worlds-sweep/worlds-summary/verify-ndp-ipopt.txt
+	$(BIN)/neuroplan verify results/worlds-sweep/*-ndp-* results/worlds-sweep/*-ipopt-* results/worlds-sweep/*-fatrop-* > results/worlds-sweep/worlds-summary/verify-ndp-ipopt.txt
 	@# DSP promises no bounds, and a DSP run that collides fails verification (SPEC §5): its verdicts are results, listed, not a failed target
 	-$(BIN)/neuroplan verify results/worlds-sweep/*-dsp-* > results/worlds-sweep/worlds-summary/verify-dsp.txt
 

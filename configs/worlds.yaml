@@ -1,6 +1,6 @@
 # Issue 18: the 100 generated worlds of terrains/worlds/ (`make worlds`: neuroplan worlds --n 100
 # --seed 1 --out terrains/worlds) x both vehicles x NDP, IPOPT and DSP, start 0, seed 0, the
-# planners' defaults. configs/worlds-sweep.yaml sweeps the planners over it (600 cases,
+# planners' defaults. configs/worlds-sweep.yaml sweeps the planners over it (800 cases,
 # `make worlds-sweep`); `neuroplan worlds-summary results/worlds-sweep` summarises the runs.
 # The terrain list is the file column of terrains/worlds/worlds.csv (tests/test_worlds.py checks it).
 experiment: worlds

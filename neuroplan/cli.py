@@ -4,7 +4,7 @@ Exit codes (SPEC §9, revision 2): 0 every case ran (a missed goal, or DSP break
 is a result, shown in the summary); 1 a case crashed or is missing (named on stderr, its
 traceback kept in its folder), with ``--strict`` a case missed its goal, ``verify`` found
 a failure, or ``plot`` lacks runs for a figure; 2 bad input, reported as one line
-``FILE: KEY: problem`` on stderr with nothing written; 130 interrupted.
+``FILE: KEY: problem`` on stderr with nothing written; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
 """
 
 from __future__ import annotations

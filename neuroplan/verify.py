@@ -38,7 +38,8 @@ terrain and the vehicle model and checks:
     ratios, the smallest clearance) agrees with the values recomputed here.
 
 Verdict (SPEC §5, revision 2): a run *fails* if it breaks the dynamics, collides, reports
-dishonest metrics, or (planners ndp and ipopt, which promise the bounds) breaks a bound. A
+dishonest metrics, or (every planner that promises the bounds: ndp, ipopt, fatrop and any plugin without
+``bounds_reported = True``) breaks a bound. A
 missed goal, and DSP's bound violations, are results: shown in the table, not failures.
 
 Under a plant that differs from the model (SPEC §11, a run folder with ``plant.npz``), (a)

@@ -81,7 +81,7 @@ def expand_cases(exp: Experiment, extra_overrides: dict | None = None, unreachab
             probe = resolve_case(exp, terrain, vspec, exp.planners[0], starts[0], exp.seeds[0], extra_overrides, defaults)
             # placement, reachability and corridors of every start (raises ConfigError)
             routes = try_routes(terrain, make_vehicle(vehicle_from_resolved(probe)), probe["geometry"])
-            no_route = {i: r for i, r in enumerate(routes) if isinstance(r, NoRouteError)}
+            no_route = {i: r for i, r in enumerate(routes) if isinstance(r, NoRouteError) and i in starts}
             if no_route and unreachable is None:
                 raise next(iter(no_route.values()))
             if blocked is not None:
