@@ -51,20 +51,21 @@ def compile_case(resolved: dict) -> float:
 
 def _cases(path: Path) -> tuple[str, list[dict]]:
     """(name, resolved cases) of an experiment or a sweep file (a sweep has ``base`` and ``grid``)."""
+    from ..config import load_experiment
+    from ..config.identity import run_id
     from ..config.yamlio import read_yaml
     from .driver import expand_cases
     from .sweep import read_sweep, sweep_cases
 
     doc = read_yaml(path)
+    unreachable: dict = {}  # run id -> reason: cases without a route compile nothing
     if isinstance(doc, dict) and "grid" in doc and "base" in doc:
         s = read_sweep(path)
-        return s.name, [case for _, case in sweep_cases(s, unreachable={})]
-    from ..config import load_experiment
-    exp = load_experiment(path)
-    unreachable: dict = {}
-    cases = expand_cases(exp, unreachable=unreachable if len(exp.terrains) > 1 else None)
-    from ..config.identity import run_id
-    return exp.name, [c for c in cases if run_id(c) not in unreachable]
+        name, cases = s.name, [case for _, case in sweep_cases(s, unreachable=unreachable)]
+    else:
+        exp = load_experiment(path)
+        name, cases = exp.name, expand_cases(exp, unreachable=unreachable if len(exp.terrains) > 1 else None)
+    return name, [c for c in cases if run_id(c) not in unreachable]
 
 
 def _libraries() -> set[str]:
@@ -99,7 +100,7 @@ def compile_experiment(path: str | os.PathLike, jobs: int | None = None) -> int:
             label = f"{r['terrain']}-{r['vehicle']}-{r['planner']}-s{r['start']}"
             try:
                 dt = fut.result()
-            except ConfigError:
+            except ConfigError:  # bad input: one line, exit 2 (the CLI's)
                 raise
             except Exception as exc:  # a planner plugin's set-up failing is reported, the rest go on
                 failed += 1

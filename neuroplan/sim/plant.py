@@ -105,11 +105,16 @@ def mismatched_resolved(resolved: dict, factors: dict) -> dict:
     return r
 
 
+def run_substeps(V: Vehicle) -> int:
+    """Sub-steps of the realisation's grid: the whole run, a step to spare."""
+    return int(round(V.Tp / V.h)) + 2 * V.n_exec
+
+
 def realise(resolved: dict, V: Vehicle) -> dict:
     """The case's disturbance realisation (plant.npz's arrays; see the module doc)."""
     pl = resolved.get("plant") or {}
     h, Tc = V.h, V.Tc
-    n_sub = int(round(V.Tp / h)) + 2 * V.n_exec  # the grid of the whole run, a step to spare
+    n_sub = run_substeps(V)
     n_steps = int(round(V.Tp / Tc)) + 2
     key = world_key(resolved)
     seed = int(resolved["run"]["seed"])
@@ -144,9 +149,15 @@ def realise(resolved: dict, V: Vehicle) -> dict:
     return out
 
 
-def disturbance_at(real: dict, k: int) -> dict:
-    """The realisation's values on sub-step k (what :func:`plant_rhs` takes)."""
-    return {name: np.asarray(real[name])[k] for name in ("current", "force", "slip") if name in real}
+def disturbance_at(real: dict, k) -> dict:
+    """The realisation's values on sub-step k, an index or an array of them (what
+    :func:`plant_rhs` takes), the last value repeated past the grid's end."""
+    out = {}
+    for name in ("current", "force", "slip"):
+        if name in real:
+            a = np.asarray(real[name], float)
+            out[name] = a[np.minimum(k, len(a) - 1)]
+    return out
 
 
 def plant_rhs(Vp: Vehicle, z: np.ndarray, tau: np.ndarray, d: dict) -> np.ndarray:
@@ -199,13 +210,7 @@ def plant_vehicle(resolved: dict, real: dict) -> Vehicle:
 def row_disturbances(real: dict, n_rows: int) -> dict:
     """The realisation's values on sub-steps 0 .. n_rows-1 (rows of a trajectory at spacing h),
     the last value repeated past the grid's end."""
-    out = {}
-    for name in ("current", "force", "slip"):
-        if name in real:
-            a = np.asarray(real[name], float)
-            idx = np.minimum(np.arange(n_rows), len(a) - 1)
-            out[name] = a[idx]
-    return out
+    return disturbance_at(real, np.arange(n_rows))
 
 
 def plant_dense_states(Vp: Vehicle, real: dict, t: np.ndarray, z: np.ndarray, tau: np.ndarray,
@@ -243,7 +248,6 @@ class Plant:
             self.vehicle = make_vehicle(vehicle_from_resolved(mismatched_resolved(resolved, mm))) if mm else model
             self.delay = delay_steps(self.settings, model.h)
         self._queue = np.zeros((self.delay, model.m))
-        self.n_sub = int(round(model.Tp / model.h)) + 2 * model.n_exec
 
     def measure(self, j: int, z: np.ndarray) -> np.ndarray:
         """The state the planner measures at step j."""
@@ -268,7 +272,7 @@ class Plant:
         out[0] = z
         zk = np.asarray(z, float)
         for k in range(n):
-            d = disturbance_at(self.real, min(k0 + k, self.n_sub - 1))
+            d = disturbance_at(self.real, k0 + k)
             zk = plant_step(self.vehicle, zk, applied[k], d, self.model.h)
             out[k + 1] = zk
         return out, applied
